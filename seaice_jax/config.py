@@ -63,7 +63,7 @@ class Config:
         next rebuild sets an overflow flag; the chunk is then redone with a larger skin.
       contact_narrow_capacity: slots of the per-step narrow phase, which runs only on candidate
         pairs without an intact bond whose bounding circles overlap (0: chosen from the scene,
-        at least a quarter of the pair capacity; at most the pair capacity).
+        1.5 x the pairs touching at the start + 64; it doubles on overflow; at most the pair capacity).
       contact_rebuild_steps: steps between two broad-phase rebuilds (a divisor of
         ``steps_per_frame``; 0: every frame).  ``run`` sets it so that a rebuild happens at least
         every 600 s of simulated time.

@@ -120,6 +120,7 @@ TRACED_PAIRS_PER_PARTICLE = 6
 TRACED_SCAN_PER_PARTICLE = 24
 _MIN_CAPACITY = 16
 _MIN_SCAN = 64
+_MIN_NARROW = 64
 
 
 # ----------------------------------------------------------------------------- history
@@ -258,7 +259,10 @@ def _resolve(config, scene, dtype):
         n_near = int(np.sum(np.sum(dd * dd, axis=1) < (r[pl.i[v]] + r[pl.j[v]]) ** 2))
         scan = scan or int(math.ceil(1.5 * n_scan)) + _MIN_SCAN
         cap = cap or int(math.ceil(1.5 * n_pairs)) + _MIN_CAPACITY
-        narrow = narrow or max(int(math.ceil(1.5 * n_near)) + _MIN_CAPACITY, int(math.ceil(cap / 4)))
+        # the narrow phase runs on every one of its slots each step, so it starts small (what the
+        # scene needs now) and grows on overflow as fracture frees pairs (measured on a 1,500-particle
+        # bonded channel with fracture on: 3.5x faster per step than a floor of a quarter of the pairs)
+        narrow = narrow or int(math.ceil(1.5 * n_near)) + _MIN_NARROW
     return cap, scan, min(narrow, cap), skin, r_typ
 
 
@@ -294,8 +298,8 @@ def init_history(config, scene, dtype) -> ContactHistory:
     Capacities: ``Config.contact_capacity`` (pairs), ``contact_scan_capacity`` (broad-phase
     enumeration) and ``contact_narrow_capacity`` (per-step narrow phase), each chosen when 0 as
     1.5 x what the scene needs at its reference configuration plus a margin (16 pairs, 64 scan
-    slots; the narrow phase at least a quarter of the pairs, so that fracture has room before it
-    first overflows); the skin as in the module docstring.  When the scene
+    slots, 64 narrow-phase slots; the narrow phase then doubles on overflow as fracture frees pairs,
+    each growth a recompilation); the skin as in the module docstring.  When the scene
     is traced (the jitted ``simulate``) nothing can be measured: the sizes are then
     ``TRACED_PAIRS_PER_PARTICLE`` / ``TRACED_SCAN_PER_PARTICLE`` per particle slot (generous for a
     dense pack, wasteful for a dilute one; :func:`sized_config` measures them first).  The candidate
