@@ -8,7 +8,6 @@ smallest stable estimate over the members.  On several devices the batch axis is
 
 from __future__ import annotations
 
-import math
 import time as _time
 
 import jax
@@ -19,7 +18,7 @@ from .config import Config
 from .errors import ConfigError, TimestepError
 from .forcing import Forcing
 from .params import Params, stack
-from .rollout import frames_to_trajectory, json_dict, make_chunk, make_prime, observe, simulate
+from .rollout import frame_schedule, frames_to_trajectory, json_dict, make_chunk, make_prime, observe, simulate
 from .state import initial_state
 from .step import prepare
 
@@ -66,17 +65,12 @@ def run_ensemble(
     forcing = forcing or Forcing()
     config = config or Config.for_scene(scene, forcing)
     dt_est = min(stable_timestep(scene, p, forcing, config).dt_max for p in params)
-    if dt is None:
-        dt = 0.5 * dt_est
-    elif dt > dt_est and not force:
+    if dt is not None and dt > dt_est and not force:
         raise TimestepError(f"dt = {dt:.6g} s is above the smallest stable estimate of the ensemble {dt_est:.6g} s",
                             dt=dt, dt_estimate=dt_est)
-    n_steps = max(1, math.ceil(duration / dt - 1e-9))
-    output_interval = output_interval or duration / 24.0
-    spf = max(1, min(n_steps, round(output_interval / dt)))
-    n_frames = math.ceil(n_steps / spf)
-    fpc = next(d for d in range(min(n_frames, config.frames_per_chunk), 0, -1) if n_frames % d == 0)
-    config = config.replace(steps_per_frame=int(spf), frames_per_chunk=int(fpc))
+    dt, n_frames, config = frame_schedule(config, duration, 0.5 * dt_est if dt is None else dt,
+                                          output_interval or duration / 24.0, exact_dt=dt is not None)
+    spf, fpc = config.steps_per_frame, config.frames_per_chunk
     if config.contact:
         from . import contact
 

@@ -220,6 +220,45 @@ def _largest_divisor_at_most(n: int, cap: int) -> int:
     return 1
 
 
+def frame_schedule(config: Config, duration: float, dt: float, output_interval: float | None,
+                   *, exact_dt: bool, rebuild_interval: float = 600.0) -> tuple[float, int, Config]:
+    """Steps per frame, frames per chunk and contact rebuilds for a run of ``duration`` seconds.
+
+    The number of frames is ``duration / output_interval`` rounded (at least 1), every frame the
+    same number of steps, the fewest that cover ``duration``.  With ``exact_dt`` the timestep is
+    kept and the run ends at or just after ``duration`` (less than one step per frame, or one
+    rebuild period per frame when ``Config.contact_rebuild_steps`` is set, beyond it).  Otherwise
+    ``dt`` is an upper bound (the automatic choice) and shrinks by the least amount that makes the
+    last frame fall on ``duration``.  With contact, the broad phase is rebuilt about every
+    ``rebuild_interval`` seconds of simulated time (every ``Config.contact_rebuild_steps`` steps
+    when set), and the steps of a frame are a multiple of the rebuild period.
+
+    Returns:
+      ``(dt, n_frames, config)``, ``config`` with ``steps_per_frame``, ``frames_per_chunk`` (a
+      divisor of ``n_frames``) and ``contact_rebuild_steps`` set.
+    """
+    if output_interval is None:
+        output_interval = duration / 48.0
+    if not output_interval > 0:
+        raise ConfigError(f"output_interval = {output_interval!r}: must be > 0 [s]")
+    n_frames = max(1, round(duration / output_interval))
+    frame_s = duration / n_frames
+    spf = max(1, math.ceil(frame_s / dt - 1e-9))
+    rebuild = 0
+    if config.contact:
+        if config.contact_rebuild_steps:
+            rebuild = config.contact_rebuild_steps
+        else:  # the fewest rebuilds per frame that keep them rebuild_interval apart at most
+            per_frame = max(1, math.ceil(frame_s / rebuild_interval - 1e-9))
+            rebuild = max(1, math.ceil(spf / per_frame))
+        spf = math.ceil(spf / rebuild) * rebuild
+    if not exact_dt:
+        dt = frame_s / spf
+    fpc = _largest_divisor_at_most(n_frames, config.frames_per_chunk)
+    return float(dt), int(n_frames), config.replace(
+        steps_per_frame=int(spf), frames_per_chunk=int(fpc), contact_rebuild_steps=int(rebuild))
+
+
 # ----------------------------------------------------------------------------- host driver
 def run(
     scene: Scene,
@@ -244,10 +283,12 @@ def run(
       scene: the scene (see :func:`seaice_jax.scene_from_polygons`).
       params: physical parameters (default: the paper's Table 1).
       forcing: wind, ocean, loads (default: none).
-      duration: simulated time [s]; the run ends at the first frame at or after it.
+      duration: simulated time [s]; the last frame falls on it with the automatic ``dt``, and at
+        most one step per frame after it with a given ``dt`` (see :func:`frame_schedule`).
       dt: timestep [s]; default ``dt_fraction`` x the stable estimate.  A ``dt`` above the estimate
         raises :class:`~seaice_jax.errors.TimestepError` unless ``force=True``.
-      output_interval: time between frames [s] (default: ``duration / 48``), rounded to steps.
+      output_interval: time between frames [s] (default: ``duration / 48``), adjusted so that a
+        whole number of equal frames covers ``duration``.
       config: static configuration (default: :meth:`Config.for_scene`); its ``steps_per_frame`` is
         set from ``output_interval``.
       state: initial state (default: at rest); e.g. read from an output file for a restart.
@@ -290,26 +331,9 @@ def run(
                 f"({est.limited_by}); use dt <= {est.dt_max:.6g} s or force=True (--force) to run anyway",
                 dt=dt, dt_estimate=est.dt_max,
             )
-    auto_dt = dt is None
-    if auto_dt:
-        dt = dt_fraction * est.dt_max
-    dt = float(dt)
-    n_steps = max(1, math.ceil(duration / dt - 1e-9))
-    if output_interval is None:
-        output_interval = duration / 48.0
-    if not output_interval > 0:
-        raise ConfigError(f"output_interval = {output_interval!r}: must be > 0 [s]")
-    spf = max(1, min(n_steps, round(output_interval / dt)))
-    rebuild = 0
-    if config.contact:
-        # rebuild the contact candidates at least every 600 s of simulated time
-        rebuild = config.contact_rebuild_steps or max(1, min(spf, round(600.0 / dt)))
-        spf = max(1, round(spf / rebuild)) * rebuild
-    n_frames = math.ceil(n_steps / spf)
-    if auto_dt:  # shrink the automatic dt slightly so that the last frame falls on `duration`
-        dt = duration / (n_frames * spf)
-    fpc = _largest_divisor_at_most(n_frames, config.frames_per_chunk)
-    config = config.replace(steps_per_frame=int(spf), frames_per_chunk=int(fpc), contact_rebuild_steps=int(rebuild))
+    dt, n_frames, config = frame_schedule(config, duration, dt_fraction * est.dt_max if dt is None else dt,
+                                          output_interval, exact_dt=dt is not None)
+    spf, fpc = config.steps_per_frame, config.frames_per_chunk
     if config.contact:
         from . import contact
 

@@ -107,3 +107,33 @@ def test_float32_agrees_with_float64_on_the_default_scene(default_scene):
     rel = np.abs(a - b).max() / np.abs(a).max()
     print("float32 vs float64 relative displacement difference", rel)
     assert rel < 2e-5
+
+
+@pytest.mark.parametrize("contact", [False, True])
+def test_frame_schedule_keeps_the_timestep(contact):
+    """The automatic dt shrinks only as far as needed to end on ``duration`` (a regression: rounding
+    the steps per frame down once made a 1,800 s contact run take two frames at half the dt), and a
+    given dt is kept, the run covering ``duration`` with less than one step per frame beyond it."""
+    from seaice_jax.rollout import frame_schedule
+
+    cfg = sj.Config(contact=contact, precision="float32")
+    rng = np.random.default_rng(3)
+    cases = [(1800.0, 0.3205, 1800.0), (36 * 3600.0, 0.3205, 1800.0), (7.0, 3.0, 1800.0)]
+    cases += [(rng.uniform(100, 2e5), rng.uniform(0.05, 5.0), rng.uniform(10, 5e4)) for _ in range(300)]
+    for duration, dt, interval in cases:
+        d, n, c = frame_schedule(cfg, duration, dt, interval, exact_dt=False)
+        spf = c.steps_per_frame
+        assert n == max(1, round(duration / interval)) and n % c.frames_per_chunk == 0
+        assert n * spf * d == pytest.approx(duration, rel=1e-12)
+        assert d <= dt * (1 + 1e-12)
+        # per frame at most one step, plus one per rebuild period, is added to reach the multiple
+        rebuilds = spf // c.contact_rebuild_steps if contact else 0
+        assert d >= dt * (1 - (1 + rebuilds) / spf) - 1e-12
+        if contact:
+            assert spf % c.contact_rebuild_steps == 0
+            assert c.contact_rebuild_steps * d <= 600.0 + d
+        d2, n2, c2 = frame_schedule(cfg, duration, dt, interval, exact_dt=True)
+        assert d2 == dt and n2 == n
+        assert duration <= n2 * c2.steps_per_frame * dt < duration + n2 * (1 + rebuilds) * dt
+    d, _, _ = frame_schedule(sj.Config(contact=True, precision="float32"), 1800.0, 0.3205, 1800.0, exact_dt=False)
+    assert d > 0.32
