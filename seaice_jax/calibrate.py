@@ -70,7 +70,6 @@ All computations are float64 (``jax_enable_x64`` must be on: the CLI turns it on
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import functools
 import json
@@ -1645,17 +1644,9 @@ def calibrate_command(args) -> int:
 
 def main(argv=None) -> int:
     """``python -m seaice_jax.calibrate CONFIG.toml [--out ...]`` (the same as ``seaice-jax calibrate``)."""
-    parser = argparse.ArgumentParser(prog="python -m seaice_jax.calibrate")
-    sub = parser.add_subparsers(dest="command", required=True)
-    add_calibrate_parser(sub)
-    argv = list(sys.argv[1:] if argv is None else argv)
-    args = parser.parse_args(["calibrate", *argv])
-    try:
-        return int(args.func(args) or 0)
-    except SeaIceError as e:
-        print(f"seaice-jax calibrate: error: {e}", file=sys.stderr)
-        return 2
+    from .cli import main as cli_main
 
+    return cli_main(["calibrate", *(sys.argv[1:] if argv is None else argv)])
 
 if __name__ == "__main__":
     sys.exit(main())

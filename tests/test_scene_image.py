@@ -2,24 +2,13 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import cv2
 import numpy as np
 import pytest
 
 from seaice_jax.errors import ConfigError, SceneError
 from seaice_jax.scene import image as im
-
-DATA = Path(__file__).parent / "data"
-CROP = DATA / "baffin_crop_160.truecolor.png"
-CROP_LAND = DATA / "baffin_crop_160.landmask.png"
-SHARED = Path(__file__).resolve().parents[1].parent / "shared" / "data"
-BAFFIN = SHARED / "modis" / "baffin_bay-200km-20060704.250m.aqua.truecolor.tiff"
-BAFFIN_LAND = SHARED / "modis" / "baffin_bay-200km-20060704.250m.aqua.landmask.tiff"
-NARES_JPG = SHARED / "nares" / "NaresStrait_06_26_2003_Trimmed.jpg"
-BEAUFORT = SHARED / "modis" / "BeaufortLandfast_MODIS_04_04_2020.jpg"
-needs_shared = pytest.mark.skipif(not BAFFIN.is_file(), reason="../shared/data not present")
+from _paths import BAFFIN, BAFFIN_LAND, BEAUFORT, CROP, CROP_LAND, NARES_JPG, needs_shared
 
 
 def otsu_reference(values: np.ndarray, nbins: int = 256) -> float:

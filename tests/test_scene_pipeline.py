@@ -21,14 +21,8 @@ from seaice_jax.scene import coast
 from seaice_jax.scene.build import polygons_of
 from seaice_jax.scene.cli_init import add_init_parser
 from seaice_jax.scene.pipeline import build_scene_from_image, reduce_vertices
+from _paths import BAFFIN, BAFFIN_LAND, CROP, CROP_LAND, needs_shared
 
-DATA = Path(__file__).parent / "data"
-CROP = DATA / "baffin_crop_160.truecolor.png"
-CROP_LAND = DATA / "baffin_crop_160.landmask.png"
-SHARED = Path(__file__).resolve().parents[1].parent / "shared" / "data"
-BAFFIN = SHARED / "modis" / "baffin_bay-200km-20060704.250m.aqua.truecolor.tiff"
-BAFFIN_LAND = SHARED / "modis" / "baffin_bay-200km-20060704.250m.aqua.landmask.tiff"
-needs_shared = pytest.mark.skipif(not BAFFIN.is_file(), reason="../shared/data not present")
 NARES_DIR = Path(__file__).resolve().parents[1] / "seaice_jax" / "data" / "nares"  # shipped with the package
 
 
