@@ -99,3 +99,73 @@ def floe_size_distribution(areas, bins=None) -> tuple[np.ndarray, np.ndarray]:
     sizes = d_sorted if bins is None else np.asarray(bins, np.float64)
     counts = len(d_sorted) - np.searchsorted(d_sorted, sizes, side="left")
     return sizes, counts
+
+
+def _free_ice(scene) -> np.ndarray:
+    return np.asarray(scene.active, bool) & ~np.asarray(scene.fixed, bool)
+
+
+def exported_area(scene, positions, point, normal) -> np.ndarray:
+    """Net area [m^2] of free ice carried across a gate, per frame.
+
+    The gate is the straight line through ``point`` [m] perpendicular to ``normal`` (pointing
+    downstream); a particle counts as exported once its centroid lies on the downstream side,
+    ``(x - point) . normal > 0``.  Multiply by ``rho_i * thickness`` for the exported mass [kg].
+
+    Args:
+      scene: the scene (areas, active and fixed masks).
+      positions: ``[T, N, 2]`` centroids [m] (or ``[N, 2]`` for one frame).
+      point, normal: ``[2]`` each; ``normal`` need not be unit length.
+
+    Returns:
+      ``[T]`` area downstream of the gate minus that of the first frame (``[]`` for one frame:
+      the area downstream, no subtraction).
+    """
+    x = np.asarray(positions, np.float64)
+    n = np.asarray(normal, np.float64)
+    if not np.hypot(*n) > 0:
+        raise ValueError(f"exported_area: normal = {normal!r} must be a non-zero vector")
+    side = (x - np.asarray(point, np.float64)) @ n > 0
+    area = np.where(_free_ice(scene), np.asarray(scene.area, np.float64), 0.0)
+    downstream = (side * area).sum(axis=-1)
+    return downstream if x.ndim == 2 else downstream - downstream[0]
+
+
+def transect(scene, positions, values, start, end, width: float, n_bins: int = 20):
+    """Mean of a per-particle field along a transect (e.g. a velocity or stress profile across a
+    channel).
+
+    Particles (free ice only) whose centroid lies within ``width / 2`` of the segment
+    ``start -> end`` [m] are binned by their distance along it.
+
+    Args:
+      positions: ``[N, 2]`` centroids of one frame [m]; values: ``[N]`` or ``[N, K]``.
+      start, end: ``[2]`` end points [m]; width: band width [m]; n_bins: bins along the segment.
+
+    Returns:
+      ``(s [n_bins] m, mean [n_bins] or [n_bins, K], count [n_bins])``: bin centres measured from
+      ``start``, the area-weighted mean in each bin (NaN where a bin is empty) and particle counts.
+    """
+    x = np.asarray(positions, np.float64)
+    a, b = np.asarray(start, np.float64), np.asarray(end, np.float64)
+    length = float(np.hypot(*(b - a)))
+    if not length > 0 or not width > 0 or n_bins < 1:
+        raise ValueError(f"transect: need start != end, width > 0 and n_bins >= 1 (got length {length}, "
+                         f"width {width}, n_bins {n_bins})")
+    t = (b - a) / length
+    rel = x - a
+    s = rel @ t
+    off = rel @ np.array([-t[1], t[0]])
+    inside = _free_ice(scene) & (np.abs(off) <= width / 2) & (s >= 0) & (s <= length)
+    k = np.minimum((s / length * n_bins).astype(np.int64), n_bins - 1)
+    w = np.where(inside, np.asarray(scene.area, np.float64), 0.0)
+    v = np.asarray(values, np.float64)
+    vv = v.reshape(v.shape[0], -1)
+    wsum = np.bincount(k[inside], weights=w[inside], minlength=n_bins)
+    sums = np.stack([np.bincount(k[inside], weights=(w * vv[:, c])[inside], minlength=n_bins)
+                     for c in range(vv.shape[1])], axis=1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        mean = sums / wsum[:, None]
+    count = np.bincount(k[inside], minlength=n_bins)
+    centres = (np.arange(n_bins) + 0.5) * length / n_bins
+    return centres, (mean[:, 0] if v.ndim == 1 else mean), count

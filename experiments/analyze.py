@@ -1,0 +1,156 @@
+"""Figures and numbers of a channel or strait run: damage map, speed, floe size distribution, ice
+export through a gate, and velocity and stress profiles along transects.
+
+    python experiments/analyze.py experiments/channel/channel_run.nc --preset channel
+    python experiments/analyze.py RUN.nc --gate 0,80e3,0,-1 --across 10e3,100e3,130e3,100e3 \
+        --along 70e3,240e3,70e3,0 --out results.png
+
+Writes a PNG (``--out``, default ``RUN_results.png``) and a JSON summary beside it.  Presets give
+the gate and transects of the idealized channel (physics.md 8.1: the straight channel is
+50 <= x <= 90 km, 80 <= y <= 120 km, the ice moving towards -y).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from seaice_jax import diagnostics, plots
+from seaice_jax.io import read_trajectory
+
+KM = 1e3
+PRESETS = {
+    # gate: the channel's exit (y = 80 km, downstream = -y); across: the middle of the straight
+    # channel; along: the centre line from the basin to the outlet
+    "channel": {"gate": (0.0, 80 * KM, 0.0, -1.0), "across": (40 * KM, 100 * KM, 100 * KM, 100 * KM),
+                "along": (70 * KM, 240 * KM, 70 * KM, 0.0)},
+}
+
+
+def _floats(text, n, name):
+    try:
+        v = tuple(float(t) for t in text.split(","))
+    except ValueError:
+        v = ()
+    if len(v) != n:
+        raise SystemExit(f"analyze: --{name} = {text!r}: expected {n} comma-separated numbers [m]")
+    return v
+
+
+def analyze(path, gate, across, along, out=None, frame=-1):
+    """Make the figure and return the summary dict (see the module docstring)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    tr = read_trajectory(path)
+    sc = tr.scene.to_numpy()
+    rho_h = tr.params.get("rho_i", 900.0) * tr.params.get("thickness", 1.0)  # kg/m^2
+    fr = tr.frame(frame)
+    dmg = diagnostics.damage(sc, fr["bond_intact"])
+    speed = np.hypot(*fr["velocities"].T)
+    areas = diagnostics.floe_areas(sc, fr["bond_intact"], include_fixed=False)
+    sizes, counts = diagnostics.floe_size_distribution(areas)
+    export_kg = rho_h * diagnostics.exported_area(sc, tr.positions, gate[:2], gate[2:])
+    width_across = 4 * float(np.sqrt(np.median(np.asarray(sc.area)[np.asarray(sc.active)])))
+    s_x, v_x, n_x = diagnostics.transect(sc, fr["positions"], fr["velocities"], across[:2], across[2:],
+                                         width_across)
+    has_stress = "sigma_1" in tr.diagnostics
+    if has_stress:
+        s_y, sig, _ = diagnostics.transect(sc, fr["positions"], np.stack([fr["sigma_1"], fr["sigma_2"]], 1),
+                                           along[:2], along[2:], width_across, n_bins=40)
+    else:
+        s_y, sig = None, None
+
+    fig, ax = plt.subplots(2, 3, figsize=(16, 10))
+    pc = plots.particles(ax[0, 0], sc, fr["positions"], fr["angles"], dmg, cmap="magma_r", vmin=0)
+    fig.colorbar(pc, ax=ax[0, 0], label="beam damage (broken bonds per particle)", shrink=0.8)
+    pc = plots.particles(ax[0, 1], sc, fr["positions"], fr["angles"], speed, cmap="viridis", vmin=0)
+    fig.colorbar(pc, ax=ax[0, 1], label="speed [m/s]", shrink=0.8)
+    for a in ax[0, :2]:
+        a.plot(np.array([gate[0] - 200 * KM * gate[3], gate[0] + 200 * KM * gate[3]]) / KM,
+               np.array([gate[1] + 200 * KM * gate[2], gate[1] - 200 * KM * gate[2]]) / KM, "c--", lw=1)
+        a.plot([across[0] / KM, across[2] / KM], [across[1] / KM, across[3] / KM], "r-", lw=1)
+        a.plot([along[0] / KM, along[2] / KM], [along[1] / KM, along[3] / KM], "b:", lw=1)
+    ax[0, 0].set_title(f"damage at t = {fr['time'] / 3600:.1f} h (gate --, transects - and :)")
+    ax[0, 1].set_title("speed")
+
+    a = ax[0, 2]
+    if len(areas) > 1:
+        a.loglog(sizes / KM, counts, "k.-", ms=3)
+    a.set_xlabel("floe size 2 sqrt(A / pi) [km]")
+    a.set_ylabel("number of floes of at least that size")
+    a.set_title(f"floe size distribution: {len(areas)} floes")
+
+    a = ax[1, 0]
+    a.plot(tr.times / 3600, export_kg / 1e9, "k-")
+    a.set_xlabel("time [h]")
+    a.set_ylabel("ice exported through the gate [Gt]")
+    a.set_title("ice mass export")
+
+    a = ax[1, 1]
+    a.plot(s_x / KM, v_x[:, 0], "r.-", label="u (along the transect's x)")
+    a.plot(s_x / KM, v_x[:, 1], "b.-", label="v")
+    a.set_xlabel("distance along the cross-channel transect [km]")
+    a.set_ylabel("velocity [m/s]")
+    a.legend()
+    a.set_title("velocity profile across the channel")
+
+    a = ax[1, 2]
+    if has_stress:
+        a.plot(s_y / KM, sig[:, 0] / 1e3, "r.-", label="sigma_1")
+        a.plot(s_y / KM, sig[:, 1] / 1e3, "b.-", label="sigma_2")
+        a.legend()
+    a.set_xlabel("distance along the centre line, upstream to downstream [km]")
+    a.set_ylabel("principal stress [kPa] (tension positive)")
+    a.set_title("stress profile")
+    fig.tight_layout()
+    out = Path(out) if out else Path(path).with_name(Path(path).stem + "_results.png")
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+
+    bonds = np.asarray(sc.bond_active)
+    summary = {
+        "run": str(path), "figure": str(out), "time_h": float(fr["time"] / 3600),
+        "bonds": int(bonds.sum()), "broken_bonds": int((bonds & ~fr["bond_intact"]).sum()),
+        "floes": int(len(areas)),
+        "largest_floe_km2": float(areas.max() / KM**2) if len(areas) else 0.0,
+        "exported_Gt": float(export_kg[-1] / 1e9), "export_gate": list(gate),
+        "max_speed_m_s": float(speed[np.asarray(sc.active)].max()),
+        "mean_speed_across_m_s": float(np.nanmean(np.hypot(v_x[:, 0], v_x[:, 1]))),
+    }
+    out.with_suffix(".json").write_text(json.dumps(summary, indent=1))
+    return summary
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("run", help="a run's netCDF output")
+    ap.add_argument("--preset", choices=sorted(PRESETS), help="gate and transects of a known scene")
+    ap.add_argument("--gate", help="x,y,nx,ny: a point on the gate line and its downstream normal [m]")
+    ap.add_argument("--across", help="x0,y0,x1,y1: the velocity transect [m]")
+    ap.add_argument("--along", help="x0,y0,x1,y1: the stress transect [m]")
+    ap.add_argument("--frame", type=int, default=-1, help="frame of the maps and profiles (default: last)")
+    ap.add_argument("--out", help="PNG to write (default: RUN_results.png)")
+    a = ap.parse_args(argv)
+    if not Path(a.run).is_file():
+        raise SystemExit(f"analyze: run file {a.run!r} does not exist")
+    pre = PRESETS.get(a.preset, {})
+    spec = {}
+    for name in ("gate", "across", "along"):
+        text = getattr(a, name)
+        spec[name] = _floats(text, 4, name) if text else pre.get(name)
+        if spec[name] is None:
+            raise SystemExit(f"analyze: give --{name} or a --preset")
+    s = analyze(a.run, spec["gate"], spec["across"], spec["along"], a.out, a.frame)
+    print(json.dumps(s, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
