@@ -90,7 +90,7 @@ def analyze(path, gate, across, along, out=None, frame=-1):
     a = ax[1, 0]
     a.plot(tr.times / 3600, export_kg / 1e9, "k-")
     a.set_xlabel("time [h]")
-    a.set_ylabel("ice exported through the gate [Gt]")
+    a.set_ylabel("ice exported through the gate [Mt]")
     a.set_title("ice mass export")
 
     a = ax[1, 1]
@@ -120,7 +120,8 @@ def analyze(path, gate, across, along, out=None, frame=-1):
         "bonds": int(bonds.sum()), "broken_bonds": int((bonds & ~fr["bond_intact"]).sum()),
         "floes": int(len(areas)),
         "largest_floe_km2": float(areas.max() / KM**2) if len(areas) else 0.0,
-        "exported_Gt": float(export_kg[-1] / 1e9), "export_gate": list(gate),
+        "exported_Mt": float(export_kg[-1] / 1e9), "exported_area_km2": float(export_kg[-1] / rho_h / KM**2),
+        "export_gate": list(gate),
         "max_speed_m_s": float(speed[np.asarray(sc.active)].max()),
         "mean_speed_across_m_s": float(np.nanmean(np.hypot(v_x[:, 0], v_x[:, 1]))),
     }
