@@ -7,7 +7,7 @@ export through a gate, and velocity and stress profiles along transects.
 
 Writes a PNG (``--out``, default ``RUN_results.png``) and a JSON summary beside it.  Presets give
 the gate and transects of the idealized channel (physics.md 8.1: the straight channel is
-50 <= x <= 90 km, 80 <= y <= 120 km, the ice moving towards -y).
+50 <= x <= 90 km, 80 <= y <= 120 km, the ice moving towards -y) and of Kane Basin (``nares``).
 """
 
 from __future__ import annotations
@@ -28,6 +28,12 @@ PRESETS = {
     # channel; along: the centre line from the basin to the outlet
     "channel": {"gate": (0.0, 80 * KM, 0.0, -1.0), "across": (40 * KM, 100 * KM, 100 * KM, 100 * KM),
                 "along": (70 * KM, 240 * KM, 70 * KM, 0.0)},
+    # Kane Basin (scene coordinates: metres from the mask grid's lower-left corner, see
+    # experiments/nares/README.md): gate across Smith Sound at y = 15 km (the ice edge of 2003-06-26
+    # lies at y ~ 5-10 km there); across: through the middle of the basin, perpendicular to the
+    # wind (towards -122.8 deg); along: Kennedy Channel to Smith Sound
+    "nares": {"gate": (90 * KM, 15 * KM, 0.0, -1.0), "across": (79.5 * KM, 162.5 * KM, 180.5 * KM, 97.5 * KM),
+              "along": (190 * KM, 250 * KM, 85 * KM, 10 * KM)},
 }
 
 
