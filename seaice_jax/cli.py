@@ -33,6 +33,11 @@ def _run_parser(sub):
     p.add_argument("--force", action="store_true", help="run even if --dt is above the stable estimate")
     p.add_argument("--quiet", action="store_true", help="no progress line")
     p.add_argument("--summary-json", help="also write the run summary to this JSON file")
+    p.add_argument("--checkpoint", help="write exact restart points to this file (every --checkpoint-every "
+                   "wall seconds, and when the run ends or stops)")
+    p.add_argument("--checkpoint-every", type=float, default=600.0, help="wall seconds between restart points (default 600)")
+    p.add_argument("--resume", help="continue the run saved in this checkpoint file to its end time (same "
+                   "dt, frames and buffers); writes a new output file (--out)")
     return p
 
 
@@ -41,6 +46,7 @@ def _cmd_run(args) -> int:
 
     from . import runconfig
     from .errors import DivergenceError
+    from .errors import ConfigError
     from .rollout import run
 
     cfg_path = Path(args.config) if args.config else runconfig.default_config_path()
@@ -57,13 +63,24 @@ def _cmd_run(args) -> int:
           f"{spec.scene.n_active_bonds} bonds; {spec.forcing.describe()}", file=sys.stderr)
     print(f"  {config.describe()}", file=sys.stderr)
     t0 = time.perf_counter()
+    meta = {"command_line": " ".join(shlex.quote(a) for a in sys.argv)}
     try:
-        traj = run(
-            spec.scene, spec.params, spec.forcing, duration=hours * 3600.0, dt=dt,
-            output_interval=spec.output_interval_s, config=config, out=out, keep_frames=False,
-            progress=not args.quiet, force=args.force or spec.force,
-            metadata={"command_line": " ".join(shlex.quote(a) for a in sys.argv)},
-        )
+        if args.resume:
+            from .rollout import resume
+
+            if out == spec.out and out is not None:
+                raise ConfigError(f"--resume: give a new --out file (the config's run.out {out!r} holds the "
+                                  "first part of the run)")
+            traj = resume(spec.scene, spec.params, spec.forcing, args.resume, out=out, keep_frames=False,
+                          progress=not args.quiet, metadata=meta, checkpoint=args.checkpoint,
+                          checkpoint_every_s=args.checkpoint_every)
+        else:
+            traj = run(
+                spec.scene, spec.params, spec.forcing, duration=hours * 3600.0, dt=dt,
+                output_interval=spec.output_interval_s, config=config, out=out, keep_frames=False,
+                progress=not args.quiet, force=args.force or spec.force, metadata=meta,
+                checkpoint=args.checkpoint, checkpoint_every_s=args.checkpoint_every,
+            )
     except DivergenceError as e:
         print(f"seaice-jax: {e}", file=sys.stderr)
         return 3

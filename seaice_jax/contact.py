@@ -136,6 +136,9 @@ class ContactHistory:
       offset [C] m^2             overlap stored when the pair's bond broke ``A_0``
       was_intact [C] bool        bond intact at the previous step (True for new bonded pairs)
       f_n [C] N, f_t [C] N       last normal / tangential force (diagnostics)
+      d_ref [C, 2] m             reference offset ``x_ref[j] - x_ref[i]`` of each pair (set by the
+                                 rebuild, so a step gathers only the displacements)
+      reach [C] m                ``r_i + r_j``, the sum of the bounding radii (the per-step prefilter)
       u_ref [N, 2] m             displacements when the list was built (skin check)
       skin [] m                  broad-phase margin
       radius_typ [] m            median bounding radius of the real particles (sizing)
@@ -158,6 +161,8 @@ class ContactHistory:
     was_intact: Any
     f_n: Any
     f_t: Any
+    d_ref: Any
+    reach: Any
     u_ref: Any
     skin: Any
     radius_typ: Any
@@ -286,7 +291,7 @@ def _empty_history(n, capacity, scan_capacity, narrow_capacity, skin, radius_typ
         pair_i=jnp.zeros((c,), jnp.int32), pair_j=jnp.zeros((c,), jnp.int32),
         pair_bond=jnp.full((c,), -1, jnp.int32), valid=jnp.zeros((c,), bool),
         xi=zf, ridged=zf, offset=zf, was_intact=jnp.zeros((c,), bool), f_n=zf, f_t=zf,
-        u_ref=jnp.zeros((n, 2), dtype), skin=jnp.asarray(skin, dtype), radius_typ=jnp.asarray(radius_typ, dtype),
+        d_ref=jnp.zeros((c, 2), dtype), reach=zf, u_ref=jnp.zeros((n, 2), dtype), skin=jnp.asarray(skin, dtype), radius_typ=jnp.asarray(radius_typ, dtype),
         max_dev=jnp.asarray(0.0, dtype), flags=zi, n_pairs=zi, n_scan=zi, n_near=zi,
         scan_capacity=int(scan_capacity), narrow_capacity=int(narrow_capacity),
     )
@@ -319,8 +324,23 @@ def init_history(config, scene, dtype) -> ContactHistory:
         x, radius, jnp.asarray(scene.active).astype(bool), jnp.asarray(scene.fixed).astype(bool),
         jnp.asarray(scene.bond_i, jnp.int32), jnp.asarray(scene.bond_j, jnp.int32), intact, intact,
         h.skin, capacity=cap, scan_capacity=scan, include_bonded=bool(config.fracture))
+    d_ref, reach = pair_statics(scene, pl.i, pl.j, dtype)
     return h.replace(pair_i=pl.i, pair_j=pl.j, pair_bond=pl.bond, valid=pl.valid,
-                     was_intact=pl.valid & (pl.bond >= 0), flags=pl.flags, n_pairs=pl.n_pairs, n_scan=pl.n_scan)
+                     was_intact=pl.valid & (pl.bond >= 0), flags=pl.flags, n_pairs=pl.n_pairs, n_scan=pl.n_scan,
+                     d_ref=d_ref, reach=reach)
+
+
+def pair_statics(scene, pair_i, pair_j, dtype=None):
+    """Per-candidate constants of a pair list: the reference offset ``x_ref[j] - x_ref[i]``
+    ``[..., C, 2]`` [m] (with the float32 low part of ``state.Scene``) and ``r_i + r_j`` ``[..., C]``
+    [m].  Computed once per rebuild, so that a step gathers only the displacements."""
+    x_ref = jnp.asarray(scene.x_ref, dtype)
+    d = x_ref[pair_j] - x_ref[pair_i]
+    if getattr(scene, "x_ref_lo", None) is not None:
+        lo = jnp.asarray(scene.x_ref_lo, dtype)
+        d = d + (lo[pair_j] - lo[pair_i])
+    r = partition.bounding_radius(jnp.asarray(scene.vertices, dtype))
+    return d, r[pair_i] + r[pair_j]
 
 
 # ----------------------------------------------------------------------------- chunk start
@@ -347,8 +367,9 @@ def refresh(config, ctx, state):
         return jnp.where(keep, a[src], fresh)
 
     zf = jnp.zeros_like(h.xi)
+    d_ref, reach = pair_statics(sc, pl.i, pl.j)
     new = h.replace(
-        pair_i=pl.i, pair_j=pl.j, pair_bond=pl.bond, valid=pl.valid,
+        pair_i=pl.i, pair_j=pl.j, pair_bond=pl.bond, valid=pl.valid, d_ref=d_ref, reach=reach,
         xi=carry(h.xi, zf), ridged=carry(h.ridged, zf), offset=carry(h.offset, zf),
         was_intact=carry(h.was_intact, pl.valid & (pl.bond >= 0)), f_n=carry(h.f_n, zf), f_t=carry(h.f_t, zf),
         u_ref=jax.lax.stop_gradient(state.u), max_dev=jnp.zeros_like(h.max_dev),
@@ -400,11 +421,8 @@ def pair_loads(config, ctx, u, theta, vel, omega, bond_intact, history: ContactH
 
     # --- per-step prefilter: live pairs whose bounding circles overlap, compacted into K slots
     i_c, j_c = h.pair_i, h.pair_j
-    d_c = (sc.x_ref[j_c] - sc.x_ref[i_c]) + (u[j_c] - u[i_c])  # [C, 2] x_j - x_i
-    if sc.x_ref_lo is not None:  # the float32 low part of the reference positions (state.Scene)
-        d_c = d_c + (sc.x_ref_lo[j_c] - sc.x_ref_lo[i_c])
-    r = partition.bounding_radius(sc.vertices)
-    reach = r[i_c] + r[j_c]
+    d_c = h.d_ref + (u[j_c] - u[i_c])  # [C, 2] x_j - x_i (d_ref: set by the rebuild, pair_statics)
+    reach = h.reach
     near = live & (jnp.sum(jax.lax.stop_gradient(d_c) ** 2, axis=-1) < reach * reach)
     k_cap = h.narrow_capacity
     pos = jnp.cumsum(near.astype(jnp.int32)) - 1
@@ -592,10 +610,12 @@ def resize_history(config, state, scene):
     new = ContactHistory(
         pair_i=fit(h.pair_i, 0), pair_j=fit(h.pair_j, 0), pair_bond=fit(h.pair_bond, -1), valid=fit(h.valid, False),
         xi=fit(h.xi, 0), ridged=fit(h.ridged, 0), offset=fit(h.offset, 0), was_intact=fit(h.was_intact, False),
-        f_n=fit(h.f_n, 0), f_t=fit(h.f_t, 0), u_ref=h.u_ref, skin=skin, radius_typ=h.radius_typ,
+        f_n=fit(h.f_n, 0), f_t=fit(h.f_t, 0), d_ref=None, reach=None, u_ref=h.u_ref, skin=skin, radius_typ=h.radius_typ,
         max_dev=jnp.zeros_like(h.max_dev), flags=jnp.zeros_like(h.flags), n_pairs=h.n_pairs, n_scan=h.n_scan,
         n_near=h.n_near, scan_capacity=scan, narrow_capacity=narrow,
     )
+    d_ref, reach = pair_statics(scene, new.pair_i, new.pair_j, jnp.asarray(h.xi).dtype)
+    new = new.replace(d_ref=d_ref, reach=reach)
     return state.replace(extra={**state.extra, "contact": new})
 
 

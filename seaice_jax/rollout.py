@@ -276,6 +276,9 @@ def run(
     force: bool = False,
     dt_fraction: float = 0.5,
     metadata: dict | None = None,
+    checkpoint: str | Path | None = None,
+    checkpoint_every_s: float = 600.0,
+    primed: bool = False,
 ) -> Trajectory:
     """Run ``scene`` for ``duration`` seconds.
 
@@ -298,6 +301,12 @@ def run(
       progress: print a progress line to stderr (default: when stderr is a terminal or ``out``).
       force: run even if ``dt`` is above the stable estimate.
       metadata: extra global attributes for the output file (e.g. the command line).
+      checkpoint: file for exact restart points (:mod:`seaice_jax.checkpoint`), written at the end of
+        a chunk at most every ``checkpoint_every_s`` wall seconds and at the end of the run (also
+        when it stops on a divergence or an interrupt).  Resume with :func:`resume`.
+      primed: the given ``state`` already holds the forces of its configuration (a checkpoint's
+        state): they are not recomputed.  Recomputing would advance the contact history a second
+        time (the tangential spring and the ridging return map are history-dependent).
 
     Returns:
       a :class:`Trajectory` (with ``final_state`` and ``stats``).
@@ -352,7 +361,7 @@ def run(
     chunk = make_chunk(config)
     t_c0 = _time.perf_counter()
     compiled = jax.jit(chunk).lower(state, d_params, d_scene, d_forcing, d_dt).compile()
-    if config.integrator == "verlet":
+    if config.integrator == "verlet" and not primed:
         state = jax.jit(make_prime(config))(state, d_params, d_scene, d_forcing, d_dt)
     jax.block_until_ready(state)
     compile_s = _time.perf_counter() - t_c0
@@ -376,6 +385,11 @@ def run(
     n_active = scene.n_active
     t_run0 = _time.perf_counter()
     steps_done = 0
+    t_end = float(state.time) + n_frames * spf * dt
+    schedule = {"dt": dt, "dt_estimate": est.dt_max, "output_interval": spf * dt, "t_end": t_end,
+                "out": None if out is None else str(out)}
+    t_ckpt = _time.perf_counter()
+    good_state = state  # the last state that finished a chunk without diverging
     try:
         for _ in range(n_chunks):
             saved = state
@@ -406,6 +420,12 @@ def run(
                                   kept if keep_frames else [first, {k: v[-1:] for k, v in last.items()}],
                                   params_dict, config_dict, out, config)
             steps_done += fpc * spf
+            good_state = state
+            if checkpoint is not None and _time.perf_counter() - t_ckpt >= checkpoint_every_s:
+                from . import checkpoint as ckpt
+
+                ckpt.save(checkpoint, state, config, schedule)
+                t_ckpt = _time.perf_counter()
             if writer is not None:
                 writer.append(frames)
             if keep_frames:
@@ -418,6 +438,10 @@ def run(
         bar.close()
         if writer is not None:
             writer.close()
+        if checkpoint is not None:
+            from . import checkpoint as ckpt
+
+            ckpt.save(checkpoint, good_state, config, schedule)
     wall = _time.perf_counter() - t_run0
     stats = {
         "dt": dt, "dt_estimate": est.dt_max, "estimate": str(est), "steps": steps_done,
@@ -429,6 +453,26 @@ def run(
     }
     frames_list = kept if keep_frames else [first, {k: v[-1:] for k, v in last.items()}]
     return frames_to_trajectory(frames_list, scene_np, params_dict, config_dict, final_state=state, stats=stats)
+
+
+def resume(scene: Scene, params: Params | None, forcing: Forcing | None, checkpoint: str | Path, **kw) -> Trajectory:
+    """Continue a run from its checkpoint (:func:`run` with ``checkpoint=``) to its end time.
+
+    The state (with its contact and fracture history), the Config (grown buffers included), the
+    timestep and the frame interval are the checkpoint's, so the continued run is the run that
+    was stopped.  ``kw`` go to :func:`run` (``out``, ``progress``, ``checkpoint`` for further restart
+    points, ...); ``duration`` defaults to what remains.
+    """
+    from . import checkpoint as ckpt
+
+    state, config, sched = ckpt.load(checkpoint)
+    remaining = sched["t_end"] - float(state.time)
+    if "duration" not in kw and not remaining > 0.5 * sched["dt"]:
+        raise ConfigError(f"checkpoint {str(checkpoint)!r}: the run already ended (t = {float(state.time):.6g} s, "
+                          f"end {sched['t_end']:.6g} s)")
+    kw.setdefault("duration", remaining)
+    return run(scene, params, forcing, dt=sched["dt"], output_interval=sched["output_interval"], config=config,
+               state=state, force=True, primed=True, **kw)
 
 
 def _contact_overflowed(state) -> bool:

@@ -1,0 +1,113 @@
+"""The measured stability boundary of broken (contact-dominated) states, against the estimate.
+
+    python benchmarks/stability_broken.py [--nx 20 --ny 15] [--spinup-h 3] [--steps 3000]
+
+A pack of unbonded Voronoi floes (``sj.sheet(nx, ny)`` without bonds) is driven by a 22 m/s wind
+against the fixed east wall for ``--spinup-h`` hours at a safe timestep (0.25 x the estimate), so
+that every floe is pressed against its neighbours.  From that state, runs of ``--steps`` steps at
+``dt = f x estimate`` are repeated with ``f`` bisected: a run is **unstable** if it diverges (a
+non-finite or > max_speed state) or if its kinetic energy at the end exceeds ``--growth`` (default
+10) times that of the run at the safe timestep (an explicit instability grows exponentially, so
+the margin between the two outcomes is wide).  Printed: the estimate and its parts, the stable /
+unstable ``f`` bracket, and the kinetic energy at each tried ``f``.  Results go to
+``benchmarks/results/stability_broken.json``.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))
+from _common import environment  # noqa: E402
+
+
+def kinetic_energy(traj, params, scene):
+    import numpy as np
+
+    m = params.rho_i * params.thickness * np.asarray(scene.area)
+    inertia = params.rho_i * params.thickness * np.asarray(scene.second_moment)
+    v, w = traj.velocities[-1], traj.spins[-1]
+    return float(0.5 * np.sum(m * np.sum(v * v, axis=1)) + 0.5 * np.sum(inertia * w * w))
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--nx", type=int, default=20)
+    ap.add_argument("--ny", type=int, default=15)
+    ap.add_argument("--spinup-h", type=float, default=3.0)
+    ap.add_argument("--steps", type=int, default=3000)
+    ap.add_argument("--growth", type=float, default=10.0)
+    ap.add_argument("--bisections", type=int, default=6)
+    ap.add_argument("--fmax", type=float, default=8.0, help="largest dt / estimate tried")
+    ap.add_argument("--state", help="a run's netCDF output to start from instead of the spun-up pack")
+    ap.add_argument("--out", default=str(HERE / "results" / "stability_broken.json"))
+    args = ap.parse_args(argv)
+
+    import jax
+
+    jax.config.update("jax_enable_x64", True)  # the application chooses; the library never does
+    import seaice_jax as sj
+    from seaice_jax.errors import DivergenceError
+
+    sheet = sj.sheet(args.nx, args.ny)
+    loose = sj.scene_from_polygons(sj.scene.build.polygons_of(sheet), fixed=sheet.fixed, bonds="none")
+    forcing = sj.Forcing(wind=sj.forcing.constant(22.0, 0.0))
+    params = sj.Params()
+    config = sj.Config.for_scene(loose, forcing)
+    est = sj.stable_timestep(loose, params, forcing, config)
+    print(f"{loose.n_active} floes; estimate: {est}", file=sys.stderr)
+    t0 = time.perf_counter()
+    spin = sj.run(loose, params, forcing, duration=args.spinup_h * 3600.0, dt=0.25 * est.dt_max,
+                  output_interval=args.spinup_h * 3600.0, config=config, progress=False)
+    state = spin.final_state
+    print(f"spin-up {args.spinup_h} h in {time.perf_counter() - t0:.1f} s; contact pairs in the narrow phase "
+          f"{int(state.extra['contact'].n_near)}", file=sys.stderr)
+
+    def trial(f):
+        dt = f * est.dt_max
+        try:
+            tr = sj.run(loose, params, forcing, duration=args.steps * dt, dt=dt, output_interval=args.steps * dt,
+                        config=config, state=state, progress=False, force=True)
+        except DivergenceError:
+            return float("inf")
+        return kinetic_energy(tr, params, loose)
+
+    ke_ref = trial(0.25)
+    tried = {0.25: ke_ref}
+    lo, hi = 0.25, None
+    f = 0.5
+    while hi is None and f <= args.fmax:  # bracket by doubling
+        ke = trial(f)
+        tried[f] = ke
+        print(f"  f = {f:.4g}: KE {ke:.4g} J (safe run {ke_ref:.4g} J)", file=sys.stderr)
+        if ke > args.growth * ke_ref:
+            hi = f
+        else:
+            lo = f
+            f *= 2.0
+    if hi is not None:
+        for _ in range(args.bisections):
+            f = 0.5 * (lo + hi)
+            ke = trial(f)
+            tried[f] = ke
+            print(f"  f = {f:.4g}: KE {ke:.4g} J", file=sys.stderr)
+            if ke > args.growth * ke_ref:
+                hi = f
+            else:
+                lo = f
+    rec = {"benchmark": "stability_broken", **environment(jax), "floes": loose.n_active, "steps": args.steps,
+           "spinup_h": args.spinup_h, "estimate": str(est), "dt_estimate_s": est.dt_max,
+           "dt_contact_s": est.dt_contact, "stable_f": lo, "unstable_f": hi,
+           "stable_dt_s": lo * est.dt_max, "unstable_dt_s": None if hi is None else hi * est.dt_max,
+           "kinetic_energy_J": {f"{k:.6g}": v for k, v in sorted(tried.items())}}
+    print(json.dumps(rec, indent=1))
+    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+    Path(args.out).write_text(json.dumps(rec, indent=2))
+
+
+if __name__ == "__main__":
+    main()
