@@ -249,7 +249,7 @@ def _resolve(config, scene, dtype):
         with jax.ensure_compile_time_eval():
             x = jnp.asarray(x_np, dtype)
             rr = jnp.asarray(r, dtype)
-            n_scan = int(_scan_size(x, rr, jnp.asarray(act), skin))
+            n_scan = int(_scan_size(x, rr, jnp.asarray(act), skin, jnp.asarray(np.asarray(scene.fixed, bool))))
             e = max(n_scan, 1)
             pl = _candidate_pairs(
                 x, rr, jnp.asarray(act), jnp.asarray(np.asarray(scene.fixed, bool)),

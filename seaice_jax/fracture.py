@@ -328,7 +328,12 @@ def update_bonds(config, ctx, bond_loads, bond_intact):
         w = intact.astype(jnp.int32)
         has_bonds = _segment_sum2(w, w, scene, n) > 0
         failed = env_ng.fails & scene.active & has_bonds
-        broken = _nonlocal_broken(scene, loads_ng, intact, failed, _sg(n_1))
+        # the side rule costs eight scatter-adds over the bonds; most steps no particle fails, so it
+        # runs only when one does (under vmap both branches run, which is what a select costs anyway)
+        broken = jax.lax.cond(
+            jnp.any(failed),
+            lambda: _nonlocal_broken(scene, loads_ng, intact, failed, _sg(n_1)),
+            lambda: jnp.zeros_like(intact))
     new_intact = bond_intact & ~broken
     diag = {
         "sigma_1": s1,

@@ -13,8 +13,9 @@ A pair ``(i, j)``, ``i < j``, is a **candidate** iff
 Algorithm (all fixed shapes, no ``while_loop``; integer work only, so reverse mode just passes
 through it -- positions enter through ``lax.stop_gradient``):
 
-1. Square cells of side ``h = (2 max r + skin)(1 + 1e-6)``: every candidate pair lies in the same
-   or in adjacent cells.  Cell ``(cx, cy)`` has the integer key ``cx + W cy`` (one empty border
+1. Square cells of side ``h = (max r_free + max r + skin)(1 + 1e-6)`` (``r_free``: the free
+   particles; a fixed-fixed pair is never a candidate, so this is the largest reach of a candidate
+   pair): every candidate pair lies in the same or in adjacent cells.  Cell ``(cx, cy)`` has the integer key ``cx + W cy`` (one empty border
    column/row on every side, so neighbour keys never wrap).  Padding particles get a key above
    every real one.
 2. ``argsort`` the keys (the only ``N log N`` step).  In sorted order the three cells of one grid
@@ -107,7 +108,7 @@ def match_pairs(a_i, a_j, a_valid, b_i, b_j, b_valid):
     return out[na:]
 
 
-def _grid_keys(x, radius, active, skin):
+def _grid_keys(x, radius, active, fixed, skin):
     """Cell keys ``[N]`` int32 and the key stride ``W`` (traced), plus the grid-size flag."""
     dtype = x.dtype
     big = jnp.asarray(jnp.finfo(dtype).max, dtype)
@@ -117,8 +118,11 @@ def _grid_keys(x, radius, active, skin):
     any_active = jnp.any(active)
     lo = jnp.where(any_active, lo, 0.0)
     hi = jnp.where(any_active, hi, 0.0)
+    # the largest reach of a candidate pair: fixed-fixed pairs are never candidates, so one end is
+    # free -- r_max(free) + r_max(all), not 2 r_max(all) (coast cells can be 2-3x the ice cells)
     r_max = jnp.max(jnp.where(active, radius, 0.0))
-    h = (2.0 * r_max + skin) * (1.0 + 1e-6)
+    r_free = jnp.max(jnp.where(active & ~fixed, radius, 0.0))
+    h = (r_free + r_max + skin) * (1.0 + 1e-6)
     h = jnp.where(h > 0, h, 1.0)
     span = jnp.floor((hi - lo) / h)  # cells - 1 per axis
     w_f = span[0] + 3.0  # border column on each side
@@ -153,7 +157,7 @@ def candidate_pairs(x, radius, active, fixed, bond_i, bond_j, bond_active, bond_
     sg = jax.lax.stop_gradient
     x, radius, skin = sg(x), sg(radius), sg(jnp.asarray(skin, x.dtype))
     n = x.shape[0]
-    order, len0, start1, len1, too_big = _half_stencil(x, radius, active, skin)
+    order, len0, start1, len1, too_big = _half_stencil(x, radius, active, fixed, skin)
     p = jnp.arange(n, dtype=jnp.int32)
     lens = jnp.stack([len0, len1], axis=1).reshape(2 * n)
     starts = jnp.stack([p + 1, start1], axis=1).reshape(2 * n)
@@ -174,29 +178,42 @@ def candidate_pairs(x, radius, active, fixed, bond_i, bond_j, bond_active, bond_
     near = jnp.sum(d * d, axis=-1) < thr * thr
     ok = in_scan & near & ~(fixed[a] & fixed[b]) & active[a] & active[b] & (a != b)
 
+    # compact the near pairs first (order kept), then find their bonds: the bond lookup sorts the
+    # bonds with the near pairs only, not with the whole enumeration (often 10-20x larger)
     nb = bond_i.shape[0]
+    keep_bonded = isinstance(include_bonded, bool) and include_bonded
+    c1 = capacity if (keep_bonded or not nb) else capacity + nb  # intact bonded pairs are removed after
+    n_near = jnp.sum(ok.astype(jnp.int32))
+    a1, b1, v1 = _compact(ok, c1, a, b)
     if nb:
         bi = jnp.minimum(bond_i, bond_j)
         bj = jnp.maximum(bond_i, bond_j)
-        bond = match_pairs(bi, bj, bond_active, a, b, ok)
-        ok = ok & ~((bond >= 0) & bond_intact[jnp.maximum(bond, 0)] & ~jnp.asarray(include_bonded))
+        bond1 = match_pairs(bi, bj, bond_active, a1, b1, v1)
+        ok1 = v1 & ~((bond1 >= 0) & bond_intact[jnp.maximum(bond1, 0)] & ~jnp.asarray(include_bonded))
     else:
-        bond = jnp.full((scan_capacity,), -1, jnp.int32)
-
-    pos = jnp.cumsum(ok.astype(jnp.int32)) - 1
-    n_pairs = jnp.sum(ok.astype(jnp.int32))
-    dst = jnp.where(ok & (pos < capacity), pos, capacity)
-    out_i = jnp.zeros((capacity,), jnp.int32).at[dst].set(a, mode="drop")
-    out_j = jnp.zeros((capacity,), jnp.int32).at[dst].set(b, mode="drop")
-    out_b = jnp.full((capacity,), -1, jnp.int32).at[dst].set(bond, mode="drop")
-    valid = jnp.arange(capacity) < jnp.minimum(n_pairs, capacity)
+        bond1 = jnp.full((c1,), -1, jnp.int32)
+        ok1 = v1
+    # pairs accepted (a lower bound if the first buffer overflowed; FLAG_PAIRS is set then anyway)
+    n_pairs = jnp.sum(ok1.astype(jnp.int32)) + jnp.maximum(n_near - c1, 0)
+    out_i, out_j, valid = _compact(ok1, capacity, a1, b1)
+    (out_b,) = _compact(ok1, capacity, bond1, fill=-1)[:1]
     flags = (jnp.where(n_pairs > capacity, FLAG_PAIRS, 0) | jnp.where(n_scan > scan_capacity, FLAG_SCAN, 0)
              | jnp.where(too_big, FLAG_GRID, 0)).astype(jnp.int32)
     return PairList(i=out_i, j=out_j, bond=out_b, valid=valid, n_pairs=n_pairs.astype(jnp.int32),
                     n_scan=n_scan.astype(jnp.int32), flags=flags)
 
 
-def _half_stencil(x, radius, active, skin):
+def _compact(keep, capacity: int, *arrays, fill=0):
+    """The entries of each ``[E]`` array where ``keep``, in order, in ``capacity`` slots (``fill``
+    after them; extra entries dropped), and (with ``fill=0`` only) the ``[capacity]`` valid mask."""
+    pos = jnp.cumsum(keep.astype(jnp.int32)) - 1
+    dst = jnp.where(keep & (pos < capacity), pos, capacity)
+    out = [jnp.full((capacity,), fill, jnp.int32).at[dst].set(arr, mode="drop") for arr in arrays]
+    valid = jnp.arange(capacity) < jnp.minimum(jnp.sum(keep.astype(jnp.int32)), capacity)
+    return (*out, valid)
+
+
+def _half_stencil(x, radius, active, fixed, skin):
     """Sort particles by grid cell and, for each, the runs of candidates of its half stencil: the rest
     of its own row-run (cells cx, cx+1) and the row above (cx-1 .. cx+1).
 
@@ -205,7 +222,7 @@ def _half_stencil(x, radius, active, skin):
     row-above run ``start1 .. start1+len1-1``.
     """
     n = x.shape[0]
-    key, w, too_big = _grid_keys(x, radius, active, skin)
+    key, w, too_big = _grid_keys(x, radius, active, fixed, skin)
     order = jnp.argsort(key, stable=True).astype(jnp.int32)
     skey = key[order]
     real = skey != _INT_MAX
@@ -219,12 +236,13 @@ def _half_stencil(x, radius, active, skin):
     return order, len0, start1, len1, too_big
 
 
-def scan_size(x, radius, active, skin):
+def scan_size(x, radius, active, skin, fixed=None):
     """Number of pairs the half stencil enumerates (the scan capacity needed), [] int32.
 
     Cheap (sort + searchsorted, no buffers); used to size the buffers on the host.
     """
     sg = jax.lax.stop_gradient
     x, radius, skin = sg(x), sg(radius), sg(jnp.asarray(skin, x.dtype))
-    _, len0, _, len1, _ = _half_stencil(x, radius, active, skin)
+    fixed = jnp.zeros_like(active) if fixed is None else fixed
+    _, len0, _, len1, _ = _half_stencil(x, radius, active, fixed, skin)
     return jnp.sum(len0 + len1).astype(jnp.int32)
