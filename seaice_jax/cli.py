@@ -28,7 +28,9 @@ def _run_parser(sub):
     p.add_argument("config", nargs="?", help="run configuration (TOML); default: the shipped default scene")
     p.add_argument("--out", help="output netCDF file (default: the config's run.out)")
     p.add_argument("--hours", type=float, help="simulated duration [h] (default: the config's run.hours)")
-    p.add_argument("--dt", type=float, help="timestep [s] (default: half the stable estimate)")
+    p.add_argument("--dt", type=float, help="timestep [s] (default: --dt-fraction x the stable estimate)")
+    p.add_argument("--dt-fraction", type=float, help="the automatic timestep as a fraction of the stable estimate "
+                   "(default: the config's run.dt_fraction, else 0.5)")
     p.add_argument("--precision", choices=("float32", "float64"), help="floating precision (default: config, else float64)")
     p.add_argument("--force", action="store_true", help="run even if --dt is above the stable estimate")
     p.add_argument("--quiet", action="store_true", help="no progress line")
@@ -79,6 +81,7 @@ def _cmd_run(args) -> int:
                 spec.scene, spec.params, spec.forcing, duration=hours * 3600.0, dt=dt,
                 output_interval=spec.output_interval_s, config=config, out=out, keep_frames=False,
                 progress=not args.quiet, force=args.force or spec.force, metadata=meta,
+                dt_fraction=args.dt_fraction if args.dt_fraction is not None else spec.dt_fraction,
                 checkpoint=args.checkpoint, checkpoint_every_s=args.checkpoint_every,
             )
     except DivergenceError as e:

@@ -425,10 +425,10 @@ def pair_loads(config, ctx, u, theta, vel, omega, bond_intact, history: ContactH
     reach = h.reach
     near = live & (jnp.sum(jax.lax.stop_gradient(d_c) ** 2, axis=-1) < reach * reach)
     k_cap = h.narrow_capacity
-    pos = jnp.cumsum(near.astype(jnp.int32)) - 1
-    n_near = jnp.sum(near.astype(jnp.int32))
-    sel = jnp.full((k_cap,), c, jnp.int32).at[jnp.where(near & (pos < k_cap), pos, k_cap)].set(
-        jnp.arange(c, dtype=jnp.int32), mode="drop")
+    csum = jnp.cumsum(near.astype(jnp.int32))
+    n_near = csum[-1]
+    # slot k holds the (k+1)-th near pair: K binary searches, not a scatter of all C candidates
+    sel = jnp.searchsorted(csum, jnp.arange(1, k_cap + 1, dtype=jnp.int32), side="left").astype(jnp.int32)
     in_use = sel < c
     q = jnp.minimum(sel, c - 1)  # safe gather index
     i, j, d = i_c[q], j_c[q], d_c[q]

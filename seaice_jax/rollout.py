@@ -324,6 +324,8 @@ def run(
     if not (isinstance(duration, (int, float)) and duration > 0 and math.isfinite(duration)):
         raise ConfigError(f"duration = {duration!r}: must be a positive number of seconds")
     _check_forcing_shapes(scene, forcing)
+    if not (isinstance(dt_fraction, (int, float)) and 0 < dt_fraction <= 1):
+        raise ConfigError(f"dt_fraction = {dt_fraction!r}: must be in (0, 1] (a fraction of the stable estimate)")
 
     t_est0 = _time.perf_counter()
     est = stable_timestep(scene, params, forcing, config)

@@ -27,7 +27,8 @@ Layout (every table optional except ``[scene]``; unknown tables and keys are err
 
     [run]
     hours = 6.0
-    dt = "auto"                  # s, or "auto" (half the stable estimate)
+    dt = "auto"                  # s, or "auto" (dt_fraction x the stable estimate)
+    dt_fraction = 0.5            # the automatic dt as a fraction of the estimate, in (0, 1]
     output_interval_s = 1800.0
     precision = "float64"
     integrator = "verlet"
@@ -54,7 +55,7 @@ _FIELD_KEYS = {"kind", "velocity", "ramp_hours", "file", "u", "v", "time", "x", 
 _PHYSICS_KEYS = {"bonds", "wind", "ocean_drag", "spin_drag", "contact", "fracture", "fracture_mode", "max_speed",
                  "contact_capacity", "contact_scan_capacity", "contact_skin", "contact_narrow_capacity",
                  "contact_rebuild_steps"}
-_RUN_KEYS = {"hours", "dt", "output_interval_s", "precision", "integrator", "out", "force", "frames_per_chunk"}
+_RUN_KEYS = {"hours", "dt", "dt_fraction", "output_interval_s", "precision", "integrator", "out", "force", "frames_per_chunk"}
 
 
 @dataclasses.dataclass
@@ -67,6 +68,7 @@ class RunSpec:
     physics: dict
     hours: float
     dt: float | None
+    dt_fraction: float
     output_interval_s: float | None
     precision: str | None
     integrator: str
@@ -169,6 +171,10 @@ def load(path: str | Path) -> RunSpec:
     hours = _number(run.get("hours", 6.0), f"{name}:run.hours", positive=True)
     dt = run.get("dt", "auto")
     dt = None if dt == "auto" else _number(dt, f"{name}:run.dt", positive=True)
+    dt_fraction = _number(run.get("dt_fraction", 0.5), f"{name}:run.dt_fraction", positive=True)
+    if dt_fraction > 1.0:
+        raise ConfigError(f"{name}:run.dt_fraction = {dt_fraction!r}: must be in (0, 1] (a fraction of the stable "
+                          "estimate; to run above it give run.dt and run.force)")
     oi = run.get("output_interval_s")
     oi = None if oi is None else _number(oi, f"{name}:run.output_interval_s", positive=True)
     out = run.get("out")
@@ -179,6 +185,7 @@ def load(path: str | Path) -> RunSpec:
         physics=physics,
         hours=hours,
         dt=dt,
+        dt_fraction=dt_fraction,
         output_interval_s=oi,
         precision=run.get("precision"),
         integrator=run.get("integrator", "verlet"),
