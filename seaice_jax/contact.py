@@ -9,7 +9,11 @@ West et al. (2022) section 3.3 and Table 1 (``k_np``, ``k_r``, ``mu_r``, ``zeta_
   overlap now, compacted into ``narrow_capacity`` slots (``FLAG_NARROW`` if more), and on those
   only the narrow phase (:mod:`seaice_jax.overlap`): overlap area ``A``, centroid ``p``, contact
   normal ``n`` (from A = particle ``i`` into B = particle ``j``) and contact length ``L_c``, plus
-  the exact rate ``dA/dt`` for the rigid motion of both particles;
+  the exact rate ``dA/dt`` for the rigid motion of both particles.  Before the clip, an exact
+  separating-axis test along the centre line (``overlap.separated_on_axis``, ``O(V + W)``) rejects
+  the pairs that are provably apart (second neighbours in a bonded sheet, floes across a lead);
+  the rest are compacted into ``clip_capacity`` slots (``FLAG_CLIP`` if more), and a rejected pair
+  gets the empty overlap, exactly what the clip returns for it;
 * the normal law below, and a tangential spring capped by Coulomb friction.
 
 Normal force (``physics.md`` 4.2-4.3, 12.2; per pair, ``F >= 0`` pushes ``j`` along ``+n``).
@@ -107,7 +111,7 @@ import numpy as np
 from . import partition, safe
 from .errors import CapacityError, ConfigError
 from .geometry import cross2, perp, rotate
-from .overlap import pairwise_overlap
+from .overlap import pairwise_overlap, separated_on_axis
 
 # the broad phase compiled once per shape (called eagerly on the host, inlined under a trace)
 _candidate_pairs = jax.jit(partition.candidate_pairs, static_argnames=("capacity", "scan_capacity"))
@@ -121,6 +125,7 @@ TRACED_SCAN_PER_PARTICLE = 24
 _MIN_CAPACITY = 16
 _MIN_SCAN = 64
 _MIN_NARROW = 64
+_MIN_CLIP = 64
 
 
 # ----------------------------------------------------------------------------- history
@@ -147,8 +152,11 @@ class ContactHistory:
       n_pairs [] int32           candidate pairs found by the last rebuild
       n_scan [] int32            pairs enumerated by the last rebuild
       n_near [] int32            most pairs in the narrow phase at one step since the rebuild
+      n_clip [] int32            most of those not separated along their centre line (clipped) at one step
     Static (pytree metadata): ``scan_capacity`` (the broad phase's enumeration buffer) and
-    ``narrow_capacity`` (the per-step narrow-phase slots, <= ``C``).
+    ``narrow_capacity`` (the per-step narrow-phase slots, <= ``C``) and ``clip_capacity`` (the slots
+    of the exact clip, <= ``narrow_capacity``: the narrow pairs that the separating-axis test along
+    the centre line does not reject).
     """
 
     pair_i: Any
@@ -171,8 +179,10 @@ class ContactHistory:
     n_pairs: Any
     n_scan: Any
     n_near: Any
+    n_clip: Any
     scan_capacity: int = 0
     narrow_capacity: int = 0
+    clip_capacity: int = 0
 
     @property
     def capacity(self) -> int:
@@ -182,7 +192,7 @@ class ContactHistory:
         return dataclasses.replace(self, **kw)
 
 
-_META = ["scan_capacity", "narrow_capacity"]
+_META = ["scan_capacity", "narrow_capacity", "clip_capacity"]
 _DATA = [f.name for f in dataclasses.fields(ContactHistory) if f.name not in _META]
 jax.tree_util.register_dataclass(ContactHistory, data_fields=_DATA, meta_fields=_META)
 
@@ -219,15 +229,16 @@ def _concrete(x):
 
 
 def _resolve(config, scene, dtype):
-    """Host: ``(capacity, scan_capacity, narrow_capacity, skin, radius_typ)`` from the Config or,
-    for zeros, from the scene at its reference configuration."""
-    for name in ("contact_capacity", "contact_scan_capacity", "contact_narrow_capacity"):
+    """Host: ``(capacity, scan_capacity, narrow_capacity, clip_capacity, skin, radius_typ)`` from the
+    Config or, for zeros, from the scene at its reference configuration."""
+    for name in ("contact_capacity", "contact_scan_capacity", "contact_narrow_capacity", "contact_clip_capacity"):
         v = getattr(config, name)
         if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 0:
             raise ConfigError(f"config.{name} = {v!r}: must be an integer >= 0 (0: chosen from the scene)")
     if not (config.contact_skin >= 0 and math.isfinite(config.contact_skin)):
         raise ConfigError(f"config.contact_skin = {config.contact_skin!r}: must be >= 0 [m] (0: chosen from the scene)")
     cap, scan, narrow = int(config.contact_capacity), int(config.contact_scan_capacity), int(config.contact_narrow_capacity)
+    clip = int(config.contact_clip_capacity)
     verts, act = _concrete(scene.vertices), _concrete(scene.active)
     if verts is None or act is None:
         # traced scene (e.g. inside the jitted ``simulate``): sizes from the array shapes only
@@ -238,7 +249,7 @@ def _resolve(config, scene, dtype):
         r = partition.bounding_radius(jnp.asarray(scene.vertices, dtype))
         r_typ = jnp.nanmedian(jnp.where(jnp.asarray(scene.active), r, jnp.nan))
         skin = config.contact_skin if config.contact_skin > 0 else SKIN_FRACTION * r_typ
-        return cap, scan, narrow, skin, r_typ
+        return cap, scan, narrow, min(clip or narrow, narrow), skin, r_typ
     r = np.sqrt(np.max(np.sum(verts.astype(np.float64) ** 2, axis=-1), axis=-1))
     act = act.astype(bool)
     r_typ = float(np.median(r[act])) if act.any() else 1.0
@@ -268,7 +279,11 @@ def _resolve(config, scene, dtype):
         # scene needs now) and grows on overflow as fracture frees pairs (measured on a 1,500-particle
         # bonded channel with fracture on: 3.5x faster per step than a floor of a quarter of the pairs)
         narrow = narrow or int(math.ceil(1.5 * n_near)) + _MIN_NARROW
-    return cap, scan, min(narrow, cap), skin, r_typ
+    narrow = min(narrow, cap)
+    # the clip runs on the narrow pairs that are not separated along their centre line: at the start
+    # of a run most near pairs of a bonded scene are second neighbours, apart; a pack touches everywhere
+    clip = clip or min(narrow, int(math.ceil(0.5 * narrow)) + _MIN_CLIP)
+    return cap, scan, narrow, min(clip, narrow), skin, r_typ
 
 
 def sized_config(config, scene):
@@ -277,13 +292,14 @@ def sized_config(config, scene):
     is traced and sizes could only be guessed from array shapes) gets tight buffers."""
     if not config.contact:
         return config
-    cap, scan, narrow, skin, _ = _resolve(config, scene.to_numpy() if hasattr(scene, "to_numpy") else scene,
-                                          config.dtype)
+    cap, scan, narrow, clip, skin, _ = _resolve(config, scene.to_numpy() if hasattr(scene, "to_numpy") else scene,
+                                                config.dtype)
     return config.replace(contact_capacity=int(cap), contact_scan_capacity=int(scan),
-                          contact_narrow_capacity=int(narrow), contact_skin=float(skin))
+                          contact_narrow_capacity=int(narrow), contact_clip_capacity=int(clip),
+                          contact_skin=float(skin))
 
 
-def _empty_history(n, capacity, scan_capacity, narrow_capacity, skin, radius_typ, dtype):
+def _empty_history(n, capacity, scan_capacity, narrow_capacity, clip_capacity, skin, radius_typ, dtype):
     c = capacity
     zf = jnp.zeros((c,), dtype)
     zi = jnp.asarray(0, jnp.int32)
@@ -292,8 +308,8 @@ def _empty_history(n, capacity, scan_capacity, narrow_capacity, skin, radius_typ
         pair_bond=jnp.full((c,), -1, jnp.int32), valid=jnp.zeros((c,), bool),
         xi=zf, ridged=zf, offset=zf, was_intact=jnp.zeros((c,), bool), f_n=zf, f_t=zf,
         d_ref=jnp.zeros((c, 2), dtype), reach=zf, u_ref=jnp.zeros((n, 2), dtype), skin=jnp.asarray(skin, dtype), radius_typ=jnp.asarray(radius_typ, dtype),
-        max_dev=jnp.asarray(0.0, dtype), flags=zi, n_pairs=zi, n_scan=zi, n_near=zi,
-        scan_capacity=int(scan_capacity), narrow_capacity=int(narrow_capacity),
+        max_dev=jnp.asarray(0.0, dtype), flags=zi, n_pairs=zi, n_scan=zi, n_near=zi, n_clip=zi,
+        scan_capacity=int(scan_capacity), narrow_capacity=int(narrow_capacity), clip_capacity=int(clip_capacity),
     )
 
 
@@ -314,9 +330,9 @@ def init_history(config, scene, dtype) -> ContactHistory:
     Args:
       config: the run's Config; scene: device or host scene; dtype: floating dtype of the state.
     """
-    cap, scan, narrow, skin, r_typ = _resolve(config, scene, dtype)
+    cap, scan, narrow, clip, skin, r_typ = _resolve(config, scene, dtype)
     n = int(np.shape(scene.area)[0])
-    h = _empty_history(n, cap, scan, narrow, skin, r_typ, dtype)
+    h = _empty_history(n, cap, scan, narrow, clip, skin, r_typ, dtype)
     x = jnp.asarray(scene.x_ref, dtype)
     radius = partition.bounding_radius(jnp.asarray(scene.vertices, dtype))
     intact = jnp.asarray(scene.bond_active).astype(bool)
@@ -374,6 +390,7 @@ def refresh(config, ctx, state):
         was_intact=carry(h.was_intact, pl.valid & (pl.bond >= 0)), f_n=carry(h.f_n, zf), f_t=carry(h.f_t, zf),
         u_ref=jax.lax.stop_gradient(state.u), max_dev=jnp.zeros_like(h.max_dev),
         flags=pl.flags, n_pairs=pl.n_pairs, n_scan=pl.n_scan, n_near=jnp.zeros_like(h.n_near),
+        n_clip=jnp.zeros_like(h.n_clip),
     )
     return state.replace(extra={**state.extra, "contact": new})
 
@@ -384,6 +401,25 @@ def elastic_stiffness(params, scene, i, j):
     h = params.thickness
     ri, rj = scene.radius[i], scene.radius[j]
     return safe.divide(params.E_i * h * h, h * rj + h * ri)
+
+
+def _clipped_overlap(h, in_use, va, vb, d):
+    """:func:`~seaice_jax.overlap.pairwise_overlap` of the ``K`` narrow-phase slots, computed only
+    for the pairs the exact separating-axis test along the centre line ``d`` cannot reject,
+    compacted into ``h.clip_capacity`` slots; a rejected pair gets the empty overlap (all zeros,
+    exactly what the clip returns for it).  Returns ``(Overlap [K], n_clip)``."""
+    k = in_use.shape[0]
+    k2 = h.clip_capacity
+    maybe = in_use & ~separated_on_axis(va, vb, d)
+    csum = jnp.cumsum(maybe.astype(jnp.int32))
+    sel = jnp.searchsorted(csum, jnp.arange(1, k2 + 1, dtype=jnp.int32), side="left").astype(jnp.int32)
+    q = jnp.minimum(sel, k - 1)
+    ov = pairwise_overlap(va[q], vb[q], jnp.zeros_like(d[q]), d[q])
+
+    def back(x):  # unused clip slots (sel = K) are dropped
+        return jnp.zeros((k,) + x.shape[1:], x.dtype).at[sel].set(x, mode="drop")
+
+    return jax.tree_util.tree_map(back, ov), csum[-1]
 
 
 def pair_loads(config, ctx, u, theta, vel, omega, bond_intact, history: ContactHistory, dt):
@@ -436,7 +472,7 @@ def pair_loads(config, ctx, u, theta, vel, omega, bond_intact, history: ContactH
     # --- narrow phase in the frame of particle i (float32: coordinates of the pair's size)
     va = rotate(sc.vertices[i], theta[i][:, None])
     vb = d[:, None, :] + rotate(sc.vertices[j], theta[j][:, None])
-    ov = pairwise_overlap(va, vb, jnp.zeros_like(d), d)
+    ov, n_clip = _clipped_overlap(h, in_use, va, vb, d)
     area = jnp.where(in_use, ov.area, 0.0)
     length = ov.length
     n_c = jnp.where((length > 0)[:, None], ov.normal, safe.unit(d)[0])
@@ -505,9 +541,11 @@ def pair_loads(config, ctx, u, theta, vel, omega, bond_intact, history: ContactH
     mid = jnp.where(jnp.any(sc.active), 0.5 * (lo + hi), 0.0)
     dev = jnp.sqrt(jnp.max(jnp.where(sc.active, jnp.sum((shift - mid[None, :]) ** 2, axis=-1), 0.0)))
     flags = (h.flags | jnp.where(dev > 0.5 * h.skin, partition.FLAG_SKIN, 0)
-             | jnp.where(n_near > k_cap, partition.FLAG_NARROW, 0)).astype(jnp.int32)
+             | jnp.where(n_near > k_cap, partition.FLAG_NARROW, 0)
+             | jnp.where(n_clip > h.clip_capacity, partition.FLAG_CLIP, 0)).astype(jnp.int32)
     new = new.replace(max_dev=jnp.maximum(h.max_dev, dev), flags=flags,
-                      n_near=jnp.maximum(h.n_near, n_near.astype(jnp.int32)))
+                      n_near=jnp.maximum(h.n_near, n_near.astype(jnp.int32)),
+                      n_clip=jnp.maximum(h.n_clip, n_clip.astype(jnp.int32)))
     pairs = {
         "pair": sel, "i": i, "j": j, "in_use": in_use, "area": area, "elastic_area": a_e, "length": length,
         "normal": n_c, "point": r_i, "area_rate": area_rate, "k_e": k_e, "f_n": f_n, "f_t": f_t, "force": force,
@@ -568,6 +606,8 @@ def grow(config, state):
     skin = float(np.max(np.asarray(h.skin)))
     n_pairs, n_scan = int(np.max(np.asarray(h.n_pairs))), int(np.max(np.asarray(h.n_scan)))
     n_near = int(np.max(np.asarray(h.n_near)))
+    n_clip = int(np.max(np.asarray(h.n_clip)))
+    clip = h.clip_capacity
     r = float(np.max(np.asarray(h.radius_typ)))
     new_cap, new_scan, new_narrow, new_skin = cap, scan, narrow, skin
     if flags & partition.FLAG_SCAN:
@@ -583,11 +623,17 @@ def grow(config, state):
     if flags & partition.FLAG_NARROW:
         new_narrow = max(2 * narrow, int(math.ceil(1.5 * n_near)))
     new_narrow = min(max(new_narrow, int(math.ceil(narrow * new_cap / cap))), new_cap)
+    new_clip = clip
+    if flags & partition.FLAG_CLIP:
+        new_clip = max(2 * clip, int(math.ceil(1.5 * n_clip)))
+    new_clip = min(max(new_clip, int(math.ceil(clip * new_narrow / narrow))), new_narrow)
     print(f"seaice_jax: contact: {describe_flags(flags)} exceeded -> pair capacity {cap} -> {new_cap}, "
           f"scan capacity {scan} -> {new_scan}, narrow-phase capacity {narrow} -> {new_narrow}, "
+          f"clip capacity {clip} -> {new_clip}, "
           f"skin {skin:.4g} -> {new_skin:.4g} m", file=sys.stderr)
     return config.replace(contact_capacity=new_cap, contact_scan_capacity=new_scan,
-                          contact_narrow_capacity=new_narrow, contact_skin=float(new_skin))
+                          contact_narrow_capacity=new_narrow, contact_clip_capacity=new_clip,
+                          contact_skin=float(new_skin))
 
 
 def resize_history(config, state, scene):
@@ -598,6 +644,7 @@ def resize_history(config, state, scene):
     if cap <= 0 or scan <= 0:
         raise ConfigError("resize_history: config.contact_capacity and contact_scan_capacity must be set (> 0)")
     narrow = min(int(config.contact_narrow_capacity) or cap, cap)
+    clip = min(int(config.contact_clip_capacity) or narrow, narrow)
     old = h.capacity
     k = min(old, cap)
 
@@ -612,7 +659,7 @@ def resize_history(config, state, scene):
         xi=fit(h.xi, 0), ridged=fit(h.ridged, 0), offset=fit(h.offset, 0), was_intact=fit(h.was_intact, False),
         f_n=fit(h.f_n, 0), f_t=fit(h.f_t, 0), d_ref=None, reach=None, u_ref=h.u_ref, skin=skin, radius_typ=h.radius_typ,
         max_dev=jnp.zeros_like(h.max_dev), flags=jnp.zeros_like(h.flags), n_pairs=h.n_pairs, n_scan=h.n_scan,
-        n_near=h.n_near, scan_capacity=scan, narrow_capacity=narrow,
+        n_near=h.n_near, n_clip=h.n_clip, scan_capacity=scan, narrow_capacity=narrow, clip_capacity=clip,
     )
     d_ref, reach = pair_statics(scene, new.pair_i, new.pair_j, jnp.asarray(h.xi).dtype)
     new = new.replace(d_ref=d_ref, reach=reach)

@@ -234,3 +234,31 @@ def pairwise_overlap(va, vb, ca=None, cb=None) -> Overlap:
     if cb is None:
         cb = jnp.zeros(vb.shape[:1] + (2,), vb.dtype)
     return jax.vmap(convex_overlap)(va, vb, ca, cb)
+
+
+def separated_on_axis(va, vb, axis, ca=None, cb=None):
+    """Exact, cheap rejection: ``[P]`` bool, True only where the projections of the two polygons on
+    ``axis`` are disjoint by more than round-off, so that they cannot overlap (separating axis
+    theorem); the clip is then skipped.  Never True for an overlapping pair, nor for touching ones.
+
+    ``O(V + W)`` per pair against ``O(V W)`` for :func:`convex_overlap`.  The contact term uses the
+    centre line ``x_j - x_i``, the axis that separates a pair of neighbouring convex cells whenever
+    any one does (Voronoi / power cells: their shared edge is perpendicular to it).  Round-off in a
+    projection is at most a few ``eps x s`` (``s`` the largest coordinate magnitude of the pair in
+    its frame); a pair counts as separated only beyond ``COLLINEAR_EPS x eps x s``.
+
+    Args:
+      va: ``[P, V, 2]``, vb: ``[P, W, 2]`` m, in one frame per pair (padding repeats a vertex).
+      axis: ``[P, 2]``, any non-zero direction (need not be unit; zero: never separated).
+      ca, cb: unused (the signature of :func:`pairwise_overlap`).
+    """
+    sg = jax.lax.stop_gradient
+    va, vb, axis = sg(va), sg(vb), sg(axis)
+    n, _ = safe.unit(axis)
+    pa = jnp.einsum("pvk,pk->pv", va, n)
+    pb = jnp.einsum("pwk,pk->pw", vb, n)
+    s = jnp.maximum(jnp.max(jnp.abs(va), axis=(1, 2)), jnp.max(jnp.abs(vb), axis=(1, 2)))
+    tol = COLLINEAR_EPS * jnp.finfo(va.dtype).eps * s
+    a_lo, a_hi = jnp.min(pa, axis=1), jnp.max(pa, axis=1)
+    b_lo, b_hi = jnp.min(pb, axis=1), jnp.max(pb, axis=1)
+    return (b_lo - a_hi > tol) | (a_lo - b_hi > tol)

@@ -231,3 +231,55 @@ def _everything(va, vb, cb):
 
 _grad_f = jax.jit(jax.grad(_everything, argnums=(0, 1)))
 _jvp_f = jax.jit(lambda va, vb, cb: jax.jvp(lambda x: _everything(x, vb, cb), (va,), (jnp.ones_like(va),))[1])
+
+
+def test_separating_axis_rejection_never_rejects_an_overlap(random_pairs):
+    """The contact term's cheap rejection (``separated_on_axis``, before the clip) is exact: on the
+    random, touching, nested, identical, vertex-touching and sliver pairs above, and on every one
+    of them along three axes (the centre line, which the contact term uses, and two random ones),
+    a rejected pair is disjoint by shapely, and the clip gives it exactly the empty overlap (all
+    zeros) -- what the contact term substitutes for it."""
+    from seaice_jax.overlap import separated_on_axis
+
+    pairs, kinds, ov = random_pairs
+    va = jnp.asarray(np.stack([pad(a) for a, _ in pairs]))
+    vb = jnp.asarray(np.stack([pad(b) for _, b in pairs]))
+    rng = np.random.default_rng(7)
+    centre = np.array([b.mean(0) - a.mean(0) for a, b in pairs])
+    axes = [centre, rng.normal(size=centre.shape), rng.normal(size=centre.shape)]
+    rejected_any = np.zeros(len(pairs), bool)
+    for axis in axes:
+        rej = np.asarray(jax.jit(separated_on_axis)(va, vb, jnp.asarray(axis)))
+        rejected_any |= rej
+        for k in np.flatnonzero(rej):
+            a, b = Polygon(pairs[k][0]), Polygon(pairs[k][1])
+            assert not a.intersects(b) and a.distance(b) > 0, (kinds[k], k)
+        for name in ov._fields:
+            v = np.asarray(getattr(ov, name))[rej]
+            assert np.all(v == 0), name
+    # it rejects the pairs it should: most clearly disjoint pairs along the centre line
+    rej_c = np.asarray(jax.jit(separated_on_axis)(va, vb, jnp.asarray(centre)))
+    far = np.array([Polygon(a).distance(Polygon(b)) > 0.1 * np.sqrt(Polygon(a).area) for a, b in pairs])
+    print(f"\n{rej_c.sum()} of {len(pairs)} pairs rejected along the centre line; {far.sum()} clearly apart")
+    assert rej_c[far].mean() > 0.5
+    # never a touching, sliver, nested or identical pair
+    for kind in ("touching", "near_touching", "nested", "identical", "nested_shared_edge", "vertex_touch"):
+        overlapping = np.array([Polygon(a).intersection(Polygon(b)).area > 0 for a, b in pairs]) & (kinds == kind)
+        assert not np.any(rejected_any & overlapping), kind
+    # a zero axis proves nothing
+    assert not np.any(np.asarray(separated_on_axis(va, vb, jnp.zeros_like(va[:, 0]))))
+
+
+def test_separating_axis_rejection_at_round_off_gaps():
+    """Touching squares shifted apart by gaps from 1e-13 m to 1 m (1 km floes, float64): rejected only
+    where the gap exceeds the stated tolerance (COLLINEAR_EPS x eps x coordinate size)."""
+    from seaice_jax.overlap import COLLINEAR_EPS, separated_on_axis
+
+    sq = np.array([[-500.0, -500.0], [500.0, -500.0], [500.0, 500.0], [-500.0, 500.0]])
+    gaps = np.concatenate([-np.logspace(-13, 0, 14), [0.0], np.logspace(-13, 0, 14)])
+    va = jnp.asarray(np.repeat(sq[None], len(gaps), 0))
+    vb = jnp.asarray(sq[None] + np.stack([1000.0 + gaps, np.zeros_like(gaps)], 1)[:, None, :])
+    rej = np.asarray(separated_on_axis(va, vb, jnp.asarray(np.tile([1.0, 0.0], (len(gaps), 1)))))
+    tol = COLLINEAR_EPS * np.finfo(np.float64).eps * 1500.0
+    assert not np.any(rej[gaps <= 0])
+    assert np.all(rej[gaps > 4 * tol]) and not np.any(rej[gaps < 0.25 * tol])
