@@ -26,3 +26,47 @@ def environment(jax) -> dict:
     return {"device": jax.devices()[0].device_kind, "platform": jax.devices()[0].platform,
             "jax": jax.__version__, "python": platform.python_version(), "cpus": os.cpu_count(),
             "commit": commit(), "date": time.strftime("%Y-%m-%d %H:%M:%S")}
+
+
+def timed_loop(fn, args, repeats: int, inner: int = 10) -> dict:
+    """Per-call time of a jitted ``fn(*args)`` without the per-call dispatch: ``inner`` calls run in
+    one compiled ``lax.fori_loop`` (lowered and compiled first: ``compile_s``), which is called once
+    untimed, then ``repeats`` times with ``jax.block_until_ready``; ``median_s`` is the median of
+    (call time / ``inner``), ``all_s`` every one.  ``out`` is ``fn(*args)`` (the last iteration's).
+
+    So that XLA cannot hoist the loop-invariant call out of the loop, every floating input gets
+    ``+ z``, with ``z`` an exact zero carried by the loop that depends on the previous output."""
+    import statistics
+
+    import jax
+    import jax.numpy as jnp
+
+    inner = max(int(inner), 1)
+    leaves, tree = jax.tree_util.tree_flatten(args)
+    is_float = [jnp.issubdtype(jnp.result_type(x), jnp.floating) for x in leaves]
+    out0 = jax.tree_util.tree_map(lambda s: jnp.zeros(s.shape, s.dtype), jax.eval_shape(fn, *args))
+
+    def looped(*a):
+        xs = jax.tree_util.tree_leaves(a)
+
+        def body(_, carry):
+            z, _prev = carry
+            ys = [x + z.astype(jnp.result_type(x)) if f else x for x, f in zip(xs, is_float)]
+            out = fn(*jax.tree_util.tree_unflatten(tree, ys))
+            probe = [o for o in jax.tree_util.tree_leaves(out) if jnp.size(o)]
+            z = (jnp.where(jnp.ravel(probe[0])[0].astype(jnp.float32) == -1.2345e-30, 1e-30, 0.0).astype(jnp.float32)
+                 if probe else z)
+            return z, out
+
+        return jax.lax.fori_loop(0, inner, body, (jnp.zeros((), jnp.float32), out0))[1]
+
+    t0 = time.perf_counter()
+    compiled = jax.jit(looped).lower(*args).compile()
+    compile_s = time.perf_counter() - t0
+    out = jax.block_until_ready(compiled(*args))
+    ts = []
+    for _ in range(max(int(repeats), 1)):
+        t0 = time.perf_counter()
+        jax.block_until_ready(compiled(*args))
+        ts.append((time.perf_counter() - t0) / inner)
+    return {"compile_s": compile_s, "median_s": statistics.median(ts), "all_s": ts, "inner": inner, "out": out}

@@ -406,13 +406,38 @@ def test_run_grows_buffers_and_redoes_the_chunk(capfd):
     base = sj.Config.for_scene(scene, forcing).replace(frames_per_chunk=2)
     kw = dict(duration=1200.0, dt=0.3, output_interval=100.0)
     ok = sj.run(scene, params, forcing, config=base, **kw)
-    tiny = base.replace(contact_capacity=1, contact_scan_capacity=2, contact_narrow_capacity=1, contact_skin=1.0)
+    tiny = base.replace(contact_capacity=1, contact_scan_capacity=2, contact_narrow_capacity=1,
+                        contact_clip_capacity=1, contact_skin=1.0)
     grown = sj.run(scene, params, forcing, config=tiny, **kw)
     err = capfd.readouterr().err
     assert "overflowed" in err and "skin" in err
     np.testing.assert_allclose(grown.positions, ok.positions, rtol=0, atol=1e-9)
     h = grown.final_state.extra["contact"]
     assert h.capacity > 1 and h.scan_capacity > 2 and h.narrow_capacity > 1 and float(h.skin) > 1.0
+    assert h.clip_capacity > 1 and "clip capacity" in err
+    np.testing.assert_array_equal(grown.bond_intact, ok.bond_intact)
+
+
+@pytest.mark.slow
+def test_fracturing_run_that_grows_its_buffers_equals_one_sized_large():
+    """A bonded sheet that breaks under a storm: a run started with one-slot narrow-phase and clip
+    buffers (they grow, each growth a recompile and a redone chunk) ends in the state of a run
+    whose buffers were large from the start -- the same bonds broken, positions to round-off."""
+    sheet = sj.sheet(10, 6, spacing=2000.0)
+    params = sj.Params(c_min=2e3, c_max=4e3)  # weak ice: bonds break within the run
+    forcing = sj.Forcing(wind=sj.forcing.constant(60.0, 0.0))
+    base = sj.Config.for_scene(sheet, forcing, fracture=True).replace(frames_per_chunk=1)
+    kw = dict(duration=4 * 600.0, output_interval=600.0, progress=False)
+    big = contact.sized_config(base, sheet)
+    big = big.replace(contact_narrow_capacity=big.contact_capacity, contact_clip_capacity=big.contact_capacity)
+    ref = sj.run(sheet, params, forcing, config=big, **kw)
+    small = sj.run(sheet, params, forcing, config=base.replace(contact_narrow_capacity=1, contact_clip_capacity=1), **kw)
+    broken = int(np.sum(np.asarray(sheet.bond_active) & ~ref.bond_intact[-1]))
+    h = small.final_state.extra["contact"]
+    print(f"\n{broken} bonds broken; narrow {h.narrow_capacity}, clip {h.clip_capacity} slots after growth")
+    assert broken > 10 and h.narrow_capacity > 1 and h.clip_capacity > 1
+    np.testing.assert_array_equal(small.bond_intact, ref.bond_intact)
+    np.testing.assert_allclose(small.positions, ref.positions, rtol=0, atol=1e-6)
 
 
 @pytest.mark.slow
