@@ -112,7 +112,10 @@ def _clip_intervals(h, axis, strict, q_valid, force_in, force_out):
     Returns:
       ``(t_lo, t_hi)`` along ``axis``; the edge part is non-empty iff ``t_hi > t_lo``.
     """
-    other = 1 - axis
+    return _clip_fast(h, axis, strict, q_valid, force_in, force_out)
+
+
+def _clip_setup(h, axis, strict, q_valid, force_in, force_out):
     h0 = h
     h1 = jnp.roll(h, -1, axis=axis)
     in0 = (h0 > 0) if strict else (h0 >= 0)
@@ -123,11 +126,48 @@ def _clip_intervals(h, axis, strict, q_valid, force_in, force_out):
     upper = free & in0 & ~in1  # leaving:  t <= t*
     out = (free & ~in0 & ~in1) | force_out
     t = safe.divide(h0, h0 - h1)
+    return lower, upper, out, t
+
+
+def _clip_reference(h, axis, strict, q_valid, force_in, force_out):
+    """:func:`_clip_intervals` with three plain reductions (differentiable by JAX itself)."""
+    other = 1 - axis
+    lower, upper, out, t = _clip_setup(h, axis, strict, q_valid, force_in, force_out)
     big = jnp.asarray(jnp.inf, h.dtype)
     t_lo = jnp.maximum(jnp.max(jnp.where(lower, t, -big), axis=other), 0.0)
     t_hi = jnp.minimum(jnp.min(jnp.where(upper, t, big), axis=other), 1.0)
     t_hi = jnp.where(jnp.any(out, axis=other), t_lo, t_hi)
     return t_lo, t_hi
+
+
+def _clip_fast(h, axis, strict, q_valid, force_in, force_out):
+    """The same values as :func:`_clip_reference` (bit for bit: max and min are exact) from one
+    variadic reduction -- XLA then makes one loop of the three reductions instead of three passes
+    over the ``[V, W]`` tables (about 18% of the narrow phase on the 2-core CPU)."""
+    other = 1 - axis
+    lower, upper, out, t = _clip_setup(h, axis, strict, q_valid, force_in, force_out)
+    big = jnp.asarray(jnp.inf, h.dtype)
+    lo, hi, any_out = jax.lax.reduce(
+        (jnp.where(lower, t, -big), jnp.where(upper, t, big), out.astype(h.dtype)),
+        (-big, big, jnp.zeros((), h.dtype)),
+        lambda x, y: (jnp.maximum(x[0], y[0]), jnp.minimum(x[1], y[1]), jnp.maximum(x[2], y[2])),
+        (other,))
+    t_lo = jnp.maximum(lo, 0.0)
+    t_hi = jnp.where(any_out > 0, t_lo, jnp.minimum(hi, 1.0))
+    return t_lo, t_hi
+
+
+# a variadic reduce has no JAX derivative: the values come from the fast path, the tangents from
+# the reference formula (the same values, so the derivative is the exact one of _clip_reference)
+_clip_intervals = jax.custom_jvp(_clip_intervals, nondiff_argnums=(1, 2))
+
+
+@_clip_intervals.defjvp
+def _clip_intervals_jvp(axis, strict, primals, tangents):
+    h, q_valid, force_in, force_out = primals
+    out = _clip_fast(h, axis, strict, q_valid, force_in, force_out)
+    _, d_out = jax.jvp(lambda x: _clip_reference(x, axis, strict, q_valid, force_in, force_out), (h,), (tangents[0],))
+    return out, d_out
 
 
 # collinearity tolerance: a vertex closer than COLLINEAR_EPS * eps * s to a line (s: the largest

@@ -283,3 +283,22 @@ def test_separating_axis_rejection_at_round_off_gaps():
     tol = COLLINEAR_EPS * np.finfo(np.float64).eps * 1500.0
     assert not np.any(rej[gaps <= 0])
     assert np.all(rej[gaps > 4 * tol]) and not np.any(rej[gaps < 0.25 * tol])
+
+
+def test_fast_clip_reduction_equals_the_reference_bit_for_bit():
+    """The variadic-reduction clip (the values the narrow phase uses) and the three plain reductions
+    (whose derivative the custom JVP takes) agree exactly, ties and exact zeros included."""
+    from seaice_jax.overlap import _clip_fast, _clip_reference
+
+    rng = np.random.default_rng(3)
+    h = rng.normal(size=(200, 8, 8)) * 1e6
+    h[:50] = np.round(h[:50] / 1e6)  # many exact zeros and ties
+    h = jnp.asarray(h)
+    qv = jnp.asarray(rng.random((200, 8)) < 0.9)
+    fi = jnp.asarray(rng.random((200, 8, 8)) < 0.05)
+    fo = jnp.asarray(rng.random((200, 8, 8)) < 0.05) & ~fi
+    for axis, strict in ((0, False), (1, True)):
+        a = jax.vmap(lambda x, q, i, o: _clip_fast(x, axis, strict, q, i, o))(h, qv, fi, fo)
+        b = jax.vmap(lambda x, q, i, o: _clip_reference(x, axis, strict, q, i, o))(h, qv, fi, fo)
+        for x, y in zip(a, b):
+            np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
