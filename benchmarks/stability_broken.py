@@ -43,35 +43,54 @@ def main(argv=None):
     ap.add_argument("--growth", type=float, default=10.0)
     ap.add_argument("--bisections", type=int, default=6)
     ap.add_argument("--fmax", type=float, default=8.0, help="largest dt / estimate tried")
-    ap.add_argument("--state", help="a run's netCDF output to start from instead of the spun-up pack")
+    ap.add_argument("--checkpoint", help="start from this restart point of `seaice-jax run --checkpoint` "
+                    "(e.g. Nares after break-up) instead of the spun-up pack; needs --config")
+    ap.add_argument("--config", help="the run configuration (TOML) of --checkpoint")
     ap.add_argument("--out", default=str(HERE / "results" / "stability_broken.json"))
     args = ap.parse_args(argv)
 
     import jax
+    import numpy as np
 
     jax.config.update("jax_enable_x64", True)  # the application chooses; the library never does
     import seaice_jax as sj
     from seaice_jax.errors import DivergenceError
 
-    sheet = sj.sheet(args.nx, args.ny)
-    loose = sj.scene_from_polygons(sj.scene.build.polygons_of(sheet), fixed=sheet.fixed, bonds="none")
-    forcing = sj.Forcing(wind=sj.forcing.constant(22.0, 0.0))
-    params = sj.Params()
-    config = sj.Config.for_scene(loose, forcing)
+    if args.checkpoint:
+        from seaice_jax import checkpoint, runconfig
+
+        if not args.config:
+            raise SystemExit("--checkpoint needs --config (the run's TOML)")
+        spec = runconfig.load(args.config)
+        loose, params, forcing = spec.scene, spec.params, spec.forcing
+        state, config, sched = checkpoint.load(args.checkpoint)
+        config = config.replace(steps_per_frame=1, frames_per_chunk=1, contact_rebuild_steps=0)
+        label = f"{args.checkpoint} at t = {float(state.time) / 3600:.3g} h"
+    else:
+        sheet = sj.sheet(args.nx, args.ny)
+        loose = sj.scene_from_polygons(sj.scene.build.polygons_of(sheet), fixed=sheet.fixed, bonds="none")
+        forcing = sj.Forcing(wind=sj.forcing.constant(22.0, 0.0))
+        params = sj.Params()
+        config = sj.Config.for_scene(loose, forcing)
+        label = f"pressed pack of {loose.n_active} floes"
     est = sj.stable_timestep(loose, params, forcing, config)
-    print(f"{loose.n_active} floes; estimate: {est}", file=sys.stderr)
-    t0 = time.perf_counter()
-    spin = sj.run(loose, params, forcing, duration=args.spinup_h * 3600.0, dt=0.25 * est.dt_max,
-                  output_interval=args.spinup_h * 3600.0, config=config, progress=False)
-    state = spin.final_state
-    print(f"spin-up {args.spinup_h} h in {time.perf_counter() - t0:.1f} s; contact pairs in the narrow phase "
-          f"{int(state.extra['contact'].n_near)}", file=sys.stderr)
+    print(f"{label}; estimate: {est}", file=sys.stderr)
+    if not args.checkpoint:
+        t0 = time.perf_counter()
+        spin = sj.run(loose, params, forcing, duration=args.spinup_h * 3600.0, dt=0.25 * est.dt_max,
+                      output_interval=args.spinup_h * 3600.0, config=config, progress=False)
+        state = spin.final_state
+        print(f"spin-up {args.spinup_h} h in {time.perf_counter() - t0:.1f} s", file=sys.stderr)
+    h = state.extra["contact"]
+    n_touch = int(np.sum(np.asarray(h.f_n) > 0))
+    broken = int(np.sum(np.asarray(loose.bond_active) & ~np.asarray(state.bond_intact)))
+    print(f"start: {n_touch} pairs in contact, {broken} broken bonds", file=sys.stderr)
 
     def trial(f):
         dt = f * est.dt_max
         try:
             tr = sj.run(loose, params, forcing, duration=args.steps * dt, dt=dt, output_interval=args.steps * dt,
-                        config=config, state=state, progress=False, force=True)
+                        config=config, state=state, progress=False, force=True, primed=bool(args.checkpoint))
         except DivergenceError:
             return float("inf")
         return kinetic_energy(tr, params, loose)
@@ -99,7 +118,8 @@ def main(argv=None):
                 hi = f
             else:
                 lo = f
-    rec = {"benchmark": "stability_broken", **environment(jax), "floes": loose.n_active, "steps": args.steps,
+    rec = {"benchmark": "stability_broken", **environment(jax), "start": label, "pairs_in_contact": n_touch,
+           "broken_bonds": broken, "particles": loose.n_active, "steps": args.steps,
            "spinup_h": args.spinup_h, "estimate": str(est), "dt_estimate_s": est.dt_max,
            "dt_contact_s": est.dt_contact, "stable_f": lo, "unstable_f": hi,
            "stable_dt_s": lo * est.dt_max, "unstable_dt_s": None if hi is None else hi * est.dt_max,
