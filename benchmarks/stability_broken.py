@@ -7,8 +7,11 @@ against the fixed east wall for ``--spinup-h`` hours at a safe timestep (0.25 x 
 that every floe is pressed against its neighbours.  From that state, runs of ``--steps`` steps at
 ``dt = f x estimate`` are repeated with ``f`` bisected: a run is **unstable** if it diverges (a
 non-finite or > max_speed state) or if its kinetic energy at the end exceeds ``--growth`` (default
-10) times that of the run at the safe timestep (an explicit instability grows exponentially, so
-the margin between the two outcomes is wide).  Printed: the estimate and its parts, the stable /
+10) times that of the run at the safe timestep.  An explicit instability grows exponentially, so
+on a pack at rest the two outcomes are far apart (108 floes: 0.35 x at 1.25, 51 x at 1.41); on a pack
+still creeping the energy can rise gradually with dt before anything explodes (300 floes: 0.9 x at
+f = 1, 5 x at 2, 26 x at 4), so the ratios at every tried ``f`` are recorded, and ``--growth 2``
+gives the stricter reading (the largest dt that does not change the pack's energy much).  Printed: the estimate and its parts, the stable /
 unstable ``f`` bracket, and the kinetic energy at each tried ``f``.  Results go to
 ``benchmarks/results/stability_broken.json``.
 """
@@ -97,33 +100,33 @@ def main(argv=None):
 
     ke_ref = trial(0.25)
     tried = {0.25: ke_ref}
-    lo, hi = 0.25, None
-    f = 0.5
+
+    def unstable(f):
+        """Run at ``f``, record its kinetic energy, and say whether it grew past the threshold."""
+        tried[f] = trial(f)
+        print(f"  f = {f:.4g}: KE {tried[f]:.4g} J ({tried[f] / ke_ref:.3g} x the safe run)", file=sys.stderr)
+        return tried[f] > args.growth * ke_ref
+
+    lo, hi, f = 0.25, None, 0.5
     while hi is None and f <= args.fmax:  # bracket by doubling
-        ke = trial(f)
-        tried[f] = ke
-        print(f"  f = {f:.4g}: KE {ke:.4g} J (safe run {ke_ref:.4g} J)", file=sys.stderr)
-        if ke > args.growth * ke_ref:
+        if unstable(f):
+            hi = f
+        else:
+            lo, f = f, 2.0 * f
+    for _ in range(args.bisections if hi is not None else 0):
+        f = 0.5 * (lo + hi)
+        if unstable(f):
             hi = f
         else:
             lo = f
-            f *= 2.0
-    if hi is not None:
-        for _ in range(args.bisections):
-            f = 0.5 * (lo + hi)
-            ke = trial(f)
-            tried[f] = ke
-            print(f"  f = {f:.4g}: KE {ke:.4g} J", file=sys.stderr)
-            if ke > args.growth * ke_ref:
-                hi = f
-            else:
-                lo = f
     rec = {"benchmark": "stability_broken", **environment(jax), "start": label, "pairs_in_contact": n_touch,
            "broken_bonds": broken, "particles": loose.n_active, "steps": args.steps,
            "spinup_h": args.spinup_h, "estimate": str(est), "dt_estimate_s": est.dt_max,
            "dt_contact_s": est.dt_contact, "stable_f": lo, "unstable_f": hi,
            "stable_dt_s": lo * est.dt_max, "unstable_dt_s": None if hi is None else hi * est.dt_max,
-           "kinetic_energy_J": {f"{k:.6g}": v for k, v in sorted(tried.items())}}
+           "growth_threshold": args.growth,
+           "kinetic_energy_J": {f"{k:.6g}": v for k, v in sorted(tried.items())},
+           "kinetic_energy_ratio": {f"{k:.6g}": v / ke_ref for k, v in sorted(tried.items())}}
     print(json.dumps(rec, indent=1))
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(rec, indent=2))
