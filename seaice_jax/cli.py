@@ -38,6 +38,8 @@ def _run_parser(sub):
     p.add_argument("--checkpoint", help="write exact restart points to this file (every --checkpoint-every "
                    "wall seconds, and when the run ends or stops)")
     p.add_argument("--checkpoint-every", type=float, default=600.0, help="wall seconds between restart points (default 600)")
+    p.add_argument("--frames-per-chunk", type=int, help="frames per compiled chunk: the host checks, writes "
+                   "and reports progress once per chunk (default: the config's run.frames_per_chunk, else 8)")
     p.add_argument("--resume", help="continue the run saved in this checkpoint file to its end time (same "
                    "dt, frames and buffers); writes a new output file (--out)")
     return p
@@ -47,8 +49,7 @@ def _cmd_run(args) -> int:
     import jax
 
     from . import runconfig
-    from .errors import DivergenceError
-    from .errors import ConfigError
+    from .errors import ConfigError, DivergenceError
     from .rollout import run
 
     cfg_path = Path(args.config) if args.config else runconfig.default_config_path()
@@ -57,6 +58,10 @@ def _cmd_run(args) -> int:
     if precision == "float64":
         jax.config.update("jax_enable_x64", True)  # the application (not the library) chooses
     config = spec.config(precision)
+    if args.frames_per_chunk is not None:
+        if args.frames_per_chunk < 1:
+            raise ConfigError(f"--frames-per-chunk = {args.frames_per_chunk}: must be >= 1")
+        config = config.replace(frames_per_chunk=args.frames_per_chunk)
     hours = args.hours if args.hours is not None else spec.hours
     dt = args.dt if args.dt is not None else spec.dt
     out = args.out if args.out is not None else spec.out
@@ -74,6 +79,7 @@ def _cmd_run(args) -> int:
                 raise ConfigError(f"--resume: give a new --out file (the config's run.out {out!r} holds the "
                                   "first part of the run)")
             traj = resume(spec.scene, spec.params, spec.forcing, args.resume, out=out, keep_frames=False,
+                          frames_per_chunk=args.frames_per_chunk,
                           progress=not args.quiet, metadata=meta, checkpoint=args.checkpoint,
                           checkpoint_every_s=args.checkpoint_every)
         else:

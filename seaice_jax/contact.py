@@ -587,8 +587,9 @@ def grow(config, state):
     """Host: a Config with larger contact buffers / skin after :func:`overflowed` (the chunk is then
     redone from its saved start, after :func:`resize_history`).
 
-    Pair / scan / narrow-phase overflow: 1.5 x the size that was needed (at least 2 x the old
-    capacity; the narrow phase at most the pair capacity).  Skin exceeded: 3 x the largest
+    Pair / scan / clip overflow: 1.5 x the size that was needed (at least 2 x the old capacity);
+    narrow phase: 2 x the need, at least 4 x the old capacity (its slots are cheap; at most the pair
+    capacity, the clip at most the narrow phase).  Skin exceeded: 3 x the largest
     relative displacement seen in the chunk (at least 1.25 x the old skin), and the pair and scan
     capacities scaled by the growth of the cell area ``((2r + s') / (2r + s))^2``.
 
@@ -621,7 +622,9 @@ def grow(config, state):
         g = ((2 * r + new_skin) / (2 * r + skin)) ** 2
         new_cap, new_scan = int(math.ceil(new_cap * g)), int(math.ceil(new_scan * g))
     if flags & partition.FLAG_NARROW:
-        new_narrow = max(2 * narrow, int(math.ceil(1.5 * n_near)))
+        # 4x: the narrow slots are cheap (prefilter, separating-axis test, law); the clip slots are
+        # the costly ones and grow by 2x -- fewer recompiles and redone chunks as the ice breaks
+        new_narrow = max(4 * narrow, int(math.ceil(2.0 * n_near)))
     new_narrow = min(max(new_narrow, int(math.ceil(narrow * new_cap / cap))), new_cap)
     new_clip = clip
     if flags & partition.FLAG_CLIP:

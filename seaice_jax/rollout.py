@@ -457,20 +457,26 @@ def run(
     return frames_to_trajectory(frames_list, scene_np, params_dict, config_dict, final_state=state, stats=stats)
 
 
-def resume(scene: Scene, params: Params | None, forcing: Forcing | None, checkpoint: str | Path, **kw) -> Trajectory:
-    """Continue a run from its checkpoint (:func:`run` with ``checkpoint=``) to its end time.
+def resume(scene: Scene, params: Params | None, forcing: Forcing | None, from_checkpoint: str | Path, *,
+           frames_per_chunk: int | None = None, **kw) -> Trajectory:
+    """Continue a run from its checkpoint file ``from_checkpoint`` (written by :func:`run` with
+    ``checkpoint=``) to its end time.
 
     The state (with its contact and fracture history), the Config (grown buffers included), the
     timestep and the frame interval are the checkpoint's, so the continued run is the run that
-    was stopped.  ``kw`` go to :func:`run` (``out``, ``progress``, ``checkpoint`` for further restart
-    points, ...); ``duration`` defaults to what remains.
+    was stopped.  ``frames_per_chunk`` may differ from the stopped run's (chunks only group the
+    steps between host checks: shorter chunks give finer progress, restart points and cheaper redos
+    of a chunk whose buffers overflowed).  ``kw`` go to :func:`run` (``out``, ``progress``,
+    ``checkpoint`` for further restart points, ...); ``duration`` defaults to what remains.
     """
     from . import checkpoint as ckpt
 
-    state, config, sched = ckpt.load(checkpoint)
+    state, config, sched = ckpt.load(from_checkpoint)
+    if frames_per_chunk is not None:
+        config = config.replace(frames_per_chunk=int(frames_per_chunk))
     remaining = sched["t_end"] - float(state.time)
     if "duration" not in kw and not remaining > 0.5 * sched["dt"]:
-        raise ConfigError(f"checkpoint {str(checkpoint)!r}: the run already ended (t = {float(state.time):.6g} s, "
+        raise ConfigError(f"checkpoint {str(from_checkpoint)!r}: the run already ended (t = {float(state.time):.6g} s, "
                           f"end {sched['t_end']:.6g} s)")
     kw.setdefault("duration", remaining)
     return run(scene, params, forcing, dt=sched["dt"], output_interval=sched["output_interval"], config=config,
