@@ -382,7 +382,7 @@ def run(
     last = first
 
     show = progress if progress is not None else (sys.stderr.isatty() or out is not None)
-    bar = _progress(show, n_frames * spf * dt, scene.n_active)
+    bar = _progress(show, float(state.time) + n_frames * spf * dt, scene.n_active, t_start=float(state.time))
     n_chunks = n_frames // fpc
     n_active = scene.n_active
     t_run0 = _time.perf_counter()
@@ -521,14 +521,16 @@ def _raise_divergence(state, bad_step, dt, est, scene_np, last, frames_list, par
 class _progress:
     """A progress line on stderr (tqdm) with simulated time, steps/s and particle-steps/s."""
 
-    def __init__(self, show: bool, t_end: float, n_particles: int):
+    def __init__(self, show: bool, t_end: float, n_particles: int, t_start: float = 0.0):
         self.bar = None
         if show:
             from tqdm import tqdm
 
-            self.bar = tqdm(total=round(t_end / 3600.0, 6), unit="h", unit_scale=False, file=sys.stderr,
+            # a resumed run starts the bar at its start time (absolute simulated time on both ends)
+            self.bar = tqdm(total=round(t_end / 3600.0, 6), initial=round(t_start / 3600.0, 6), unit="h",
+                            unit_scale=False, file=sys.stderr,
                             bar_format="{l_bar}{bar}| {n:.3f}/{total:.3f} h simulated [{elapsed}<{remaining}{postfix}]")
-        self.t = 0.0
+        self.t = t_start / 3600.0
 
     def update(self, t: float, steps_per_s: float, n_particles: int, broken: int):
         if self.bar is None:
