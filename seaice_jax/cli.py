@@ -106,12 +106,14 @@ def _cmd_run(args) -> int:
         "compile_s": round(s["compile_s"], 3), "run_wall_s": round(s["wall_s"], 3),
         "total_wall_s": round(time.perf_counter() - t0, 3), "steps_per_s": round(s["steps_per_s"], 1),
         "particle_steps_per_s": float(f"{s['particle_steps_per_s']:.4g}"),
+        "chunks": s.get("chunks", []),
         "max_speed_m_s": float(speed[free].max()) if free.any() else 0.0,
         "mean_speed_m_s": float(speed[free].mean()) if free.any() else 0.0,
     }
     print("summary:", file=sys.stderr)
     for k, v in summary.items():
-        print(f"  {k:22s} {v}", file=sys.stderr)
+        if k != "chunks":  # per-chunk timings go to --summary-json only
+            print(f"  {k:22s} {v}", file=sys.stderr)
     if args.summary_json:
         Path(args.summary_json).write_text(json.dumps(summary, indent=2))
     return 0

@@ -392,6 +392,7 @@ def run(
                 "out": None if out is None else str(out)}
     t_ckpt = _time.perf_counter()
     good_state = state  # the last state that finished a chunk without diverging
+    chunk_log = []  # per chunk: simulated time, wall seconds since the start, steps, broken bonds
     try:
         for _ in range(n_chunks):
             saved = state
@@ -434,8 +435,10 @@ def run(
                 kept.append(frames)
             last = frames
             elapsed = _time.perf_counter() - t_run0
-            bar.update(float(frames["time"][-1]), steps_done / max(elapsed, 1e-12), n_active,
-                       int(np.sum(np.asarray(scene_np.bond_active) & ~frames["bond_intact"][-1])))
+            n_broken = int(np.sum(np.asarray(scene_np.bond_active) & ~frames["bond_intact"][-1]))
+            chunk_log.append({"time_s": float(frames["time"][-1]), "wall_s": elapsed, "steps": steps_done,
+                              "broken_bonds": n_broken})
+            bar.update(float(frames["time"][-1]), steps_done / max(elapsed, 1e-12), n_active, n_broken)
     finally:
         bar.close()
         if writer is not None:
@@ -450,7 +453,7 @@ def run(
         "frames": n_frames + 1, "compile_s": compile_s, "estimate_s": t_est, "wall_s": wall,
         "steps_per_s": steps_done / wall if wall > 0 else float("nan"),
         "particle_steps_per_s": steps_done * n_active / wall if wall > 0 else float("nan"),
-        "n_particles": n_active, "n_bonds": scene.n_active_bonds, "precision": config.precision,
+        "n_particles": n_active, "n_bonds": scene.n_active_bonds, "precision": config.precision, "chunks": chunk_log,
         "device": jax.devices()[0].device_kind, "physics": config.describe(),
     }
     frames_list = kept if keep_frames else [first, {k: v[-1:] for k, v in last.items()}]
