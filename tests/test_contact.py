@@ -453,3 +453,35 @@ def test_stable_dt_is_stable():
         ke = np.array([momenta(params, scene, s)[2] for s in states])
         print(f"\nangle {angle}: dt {dt:.3f} s, KE max / KE0 {ke.max() / ke[0]:.4f}")
         assert np.all(ke <= ke[0] * 1.05)
+
+
+def test_separating_axis_rejection_changes_nothing(monkeypatch):
+    """The contact loads and the advanced history of a pressed pack (floes touching, overlapping and
+    apart) are bit for bit the same with the rejection before the clip as with the clip on every
+    narrow-phase slot."""
+    sheet = sj.sheet(8, 6, spacing=2000.0)
+    pack = sj.scene_from_polygons(sj.scene.build.polygons_of(sheet), fixed=sheet.fixed, bonds="none")
+    forcing = sj.Forcing(wind=sj.forcing.constant(30.0, 5.0))
+    params = sj.Params()
+    pressed = sj.run(pack, params, forcing, duration=1200.0, dt=0.25, output_interval=1200.0, progress=False)
+    st = pressed.final_state
+    cfg = contact.sized_config(sj.Config.for_scene(pack, forcing), pack)
+    h = st.extra["contact"]
+    cfg = cfg.replace(contact_clip_capacity=h.narrow_capacity)
+    sc = pack.astype(jnp.float64)
+    ctx = make_context(cfg, params.astype(jnp.float64), sc, forcing.astype(jnp.float64))
+
+    def loads(s):
+        return contact.pair_loads(cfg, ctx, s.u, s.theta, s.vel, s.omega, s.bond_intact, s.extra["contact"], 0.25)
+
+    pairs, h1 = jax.jit(lambda s: loads(s))(st)
+    monkeypatch.setattr(contact, "separated_on_axis", lambda va, vb, axis: jnp.zeros(va.shape[0], bool))
+    pairs0, h0 = jax.jit(lambda s: loads(s))(st)  # a new function: traced again, with the patch
+    rejected = int(h1.n_near) - int(h1.n_clip)
+    touching = int(np.sum(np.asarray(pairs["f_n"]) > 0))
+    print(f"\n{int(h1.n_near)} pairs near, {rejected} rejected by the separating axis, {touching} in contact")
+    assert rejected > 0 and touching > 10 and int(h0.n_clip) == int(h0.n_near)  # the patch took effect
+    for name in pairs:
+        np.testing.assert_array_equal(np.asarray(pairs[name]), np.asarray(pairs0[name]), err_msg=name)
+    for name in ("xi", "ridged", "offset", "f_n", "f_t", "was_intact", "flags", "max_dev"):
+        np.testing.assert_array_equal(np.asarray(getattr(h1, name)), np.asarray(getattr(h0, name)), err_msg=name)
