@@ -629,7 +629,7 @@ def grow(config, state):
     new_clip = clip
     if flags & partition.FLAG_CLIP:
         new_clip = max(2 * clip, int(math.ceil(1.5 * n_clip)))
-    new_clip = min(max(new_clip, int(math.ceil(clip * new_narrow / narrow))), new_narrow)
+    new_clip = min(new_clip, new_narrow)  # grown only on its own overflow: its slots are the costly ones
     print(f"seaice_jax: contact: {describe_flags(flags)} exceeded -> pair capacity {cap} -> {new_cap}, "
           f"scan capacity {scan} -> {new_scan}, narrow-phase capacity {narrow} -> {new_narrow}, "
           f"clip capacity {clip} -> {new_clip}, "
