@@ -55,8 +55,10 @@ untimed call, ``--repeats`` timed calls; ``_common.timed_loop``):
 * ``broad phase``: ``contact.refresh`` (grid hashing, sort, pair compaction, history carry-over),
   per call, and amortised per step over the rebuild period of a run: ``run`` rebuilds about every
   600 s of simulated time, so over round(600 s / dt) steps;
-* ``narrow phase``: ``overlap.pairwise_overlap`` alone on the ``narrow_capacity`` slots that
-  ``contact.pair_loads`` fills at this step (unused slots included: the step computes them too);
+* ``narrow phase``: the geometry of the ``narrow_capacity`` slots that ``contact.pair_loads`` fills
+  at this step (unused slots included: the step computes them too): the separating-axis rejection
+  and the clip on the ``clip_capacity`` slots (``contact._clipped_overlap``); in a checkout without
+  the rejection, ``overlap.pairwise_overlap`` on every slot.  Pairs/s counts the slots in use;
 * ``law + scatter``: ``contact.contact_loads`` (per-step prefilter, narrow phase, Hopkins law,
   history, scatter onto particles) minus the narrow phase; ``pair_loads`` alone is in the JSON;
 * ``bonds``: ``bonds.beam_loads`` + ``bonds.scatter_loads``;
@@ -235,8 +237,17 @@ def _terms(cfg, sc, p, f, st, frames, d_dt, scene, params, steps, rebuild_steps,
         def narrow():
             pairs = state["pairs"]
             va, vb, d = jax.jit(overlap_inputs)(ctx, sc_, pairs["i"], pairs["j"])
+            h = sc_.extra["contact"]
+            in_use = pairs["in_use"]
+            if hasattr(contact, "_clipped_overlap"):  # separating-axis rejection, then the clip slots
+                r = timed(lambda a, b, d: contact._clipped_overlap(h, in_use, a, b, d), (va, vb, d), repeats)
+                n_clip = int(r["out"][1])
+                return entry(r, slots=int(d.shape[0]), clip_slots=int(h.clip_capacity), clipped=n_clip,
+                             pairs_per_s=int(np.sum(np.asarray(in_use))) / r["median_s"],
+                             slots_per_s=int(d.shape[0]) / r["median_s"])
             r = timed(lambda a, b, d: overlap.pairwise_overlap(a, b, jnp.zeros_like(d), d), (va, vb, d), repeats)
-            return entry(r, slots=int(d.shape[0]), slots_per_s=int(d.shape[0]) / r["median_s"])
+            return entry(r, slots=int(d.shape[0]), pairs_per_s=int(np.sum(np.asarray(in_use))) / r["median_s"],
+                         slots_per_s=int(d.shape[0]) / r["median_s"])
 
         if "pairs" in state:
             guard("narrow_phase", narrow)
