@@ -44,8 +44,12 @@ def main(argv=None):
     ap.add_argument("--spinup-h", type=float, default=3.0)
     ap.add_argument("--steps", type=int, default=3000)
     ap.add_argument("--growth", type=float, default=10.0)
+    ap.add_argument("--equal-steps", dest="equal_time", action="store_false",
+                    help="run --steps steps at every f (default: the same simulated time, --steps x the estimate)")
     ap.add_argument("--bisections", type=int, default=6)
     ap.add_argument("--fmax", type=float, default=8.0, help="largest dt / estimate tried")
+    ap.add_argument("--also", type=float, nargs="*", default=[], help="further dt / estimate values to try "
+                    "(e.g. the fraction a run uses), reported with the others")
     ap.add_argument("--checkpoint", help="start from this restart point of `seaice-jax run --checkpoint` "
                     "(e.g. Nares after break-up) instead of the spun-up pack; needs --config")
     ap.add_argument("--config", help="the run configuration (TOML) of --checkpoint")
@@ -91,8 +95,11 @@ def main(argv=None):
 
     def trial(f):
         dt = f * est.dt_max
+        # the same simulated time for every f (--steps steps at f = 1), so that a state that is still
+        # evolving (ice breaking up and speeding up) is compared at the same moment
+        t = args.steps * est.dt_max if args.equal_time else args.steps * dt
         try:
-            tr = sj.run(loose, params, forcing, duration=args.steps * dt, dt=dt, output_interval=args.steps * dt,
+            tr = sj.run(loose, params, forcing, duration=t, dt=dt, output_interval=t,
                         config=config, state=state, progress=False, force=True, primed=bool(args.checkpoint))
         except DivergenceError:
             return float("inf")
@@ -107,12 +114,16 @@ def main(argv=None):
         print(f"  f = {f:.4g}: KE {tried[f]:.4g} J ({tried[f] / ke_ref:.3g} x the safe run)", file=sys.stderr)
         return tried[f] > args.growth * ke_ref
 
+    for f in args.also:
+        unstable(f)
     lo, hi, f = 0.25, None, 0.5
     while hi is None and f <= args.fmax:  # bracket by doubling
         if unstable(f):
             hi = f
         else:
             lo, f = f, 2.0 * f
+    if args.also and args.bisections == 0:
+        hi = None
     for _ in range(args.bisections if hi is not None else 0):
         f = 0.5 * (lo + hi)
         if unstable(f):
@@ -121,7 +132,7 @@ def main(argv=None):
             lo = f
     rec = {"benchmark": "stability_broken", **environment(jax), "start": label, "pairs_in_contact": n_touch,
            "broken_bonds": broken, "particles": loose.n_active, "steps": args.steps,
-           "spinup_h": args.spinup_h, "estimate": str(est), "dt_estimate_s": est.dt_max,
+           "spinup_h": args.spinup_h, "equal_time": args.equal_time, "estimate": str(est), "dt_estimate_s": est.dt_max,
            "dt_contact_s": est.dt_contact, "stable_f": lo, "unstable_f": hi,
            "stable_dt_s": lo * est.dt_max, "unstable_dt_s": None if hi is None else hi * est.dt_max,
            "growth_threshold": args.growth,
