@@ -76,7 +76,7 @@ History (``State.extra["contact"]``, a :class:`ContactHistory`): the candidate p
 pair, ``xi``, ``A_p``, ``A_0``, the bond state of the last step and the last forces, the
 displacements at the last rebuild, the skin and the overflow flags.  Candidates are rebuilt at
 every chunk start (:func:`refresh`); a pair that persists keeps its history (matched by
-``(i, j)``).  Three static capacities (pairs ``C``, broad-phase scan, narrow-phase slots) are
+``(i, j)``).  Four static capacities (pairs ``C``, broad-phase scan, narrow-phase slots, clip slots) are
 ``Config`` fields, chosen from the scene when 0 (:func:`init_history`); on overflow ``run`` grows
 them (:func:`grow`, :func:`resize_history`) and redoes the chunk.  The pure ``simulate`` cannot
 redo: check ``overflowed(final_state)``, and size the buffers with :func:`sized_config` first
