@@ -272,17 +272,28 @@ def _resolve(config, scene, dtype):
         # pairs the narrow phase would see now: no intact bond, bounding circles overlapping
         v = pl.valid & ~(pl.bond >= 0)
         dd = x_np[pl.j[v]] - x_np[pl.i[v]]
-        n_near = int(np.sum(np.sum(dd * dd, axis=1) < (r[pl.i[v]] + r[pl.j[v]]) ** 2))
+        is_near = np.sum(dd * dd, axis=1) < (r[pl.i[v]] + r[pl.j[v]]) ** 2
+        n_near = int(np.sum(is_near))
+        # of those, the pairs the separating-axis test cannot prove apart (the clip's load now)
+        ii, jj, dn = pl.i[v][is_near], pl.j[v][is_near], dd[is_near]
+        n_clip = 0
+        if len(ii):
+            with jax.ensure_compile_time_eval():
+                n_clip = int(np.sum(~np.asarray(separated_on_axis(
+                    jnp.asarray(verts[ii], dtype), jnp.asarray(dn[:, None, :] + verts[jj], dtype),
+                    jnp.asarray(dn, dtype)))))
         scan = scan or int(math.ceil(1.5 * n_scan)) + _MIN_SCAN
         cap = cap or int(math.ceil(1.5 * n_pairs)) + _MIN_CAPACITY
         # the narrow phase runs on every one of its slots each step, so it starts small (what the
         # scene needs now) and grows on overflow as fracture frees pairs (measured on a 1,500-particle
         # bonded channel with fracture on: 3.5x faster per step than a floor of a quarter of the pairs)
         narrow = narrow or int(math.ceil(1.5 * n_near)) + _MIN_NARROW
+        # the clip runs on the narrow pairs that are not separated along their centre line: at the
+        # start of a run most near pairs of a bonded sheet are second neighbours, apart; in a pack of
+        # floes nearly all touch
+        clip = clip or int(math.ceil(1.5 * n_clip)) + _MIN_CLIP
     narrow = min(narrow, cap)
-    # the clip runs on the narrow pairs that are not separated along their centre line: at the start
-    # of a run most near pairs of a bonded scene are second neighbours, apart; a pack touches everywhere
-    clip = clip or min(narrow, int(math.ceil(0.5 * narrow)) + _MIN_CLIP)
+    clip = clip or narrow
     return cap, scan, narrow, min(clip, narrow), skin, r_typ
 
 
