@@ -63,10 +63,11 @@ class Config:
         next rebuild sets an overflow flag; the chunk is then redone with a larger skin.
       contact_narrow_capacity: slots of the per-step narrow phase, which runs only on candidate
         pairs without an intact bond whose bounding circles overlap (0: chosen from the scene,
-        1.5 x the pairs touching at the start + 64; it doubles on overflow; at most the pair capacity).
+        1.5 x the pairs touching at the start + 64; it grows 4x on overflow; at most the pair capacity).
       contact_clip_capacity: slots of the exact polygon clip, which runs only on the narrow-phase
-        pairs that an exact separating-axis test (the centre line) cannot prove apart (0: half the
-        narrow-phase capacity + 64; it doubles on overflow; at most the narrow-phase capacity).
+        pairs that an exact separating-axis test (the centre line) cannot prove apart (0: chosen from the
+        scene, 1.5 x those pairs at the reference configuration + 64; it doubles on overflow; at most
+        the narrow-phase capacity).
       contact_rebuild_steps: steps between two broad-phase rebuilds (a divisor of
         ``steps_per_frame``; 0: every frame).  ``run`` sets it so that a rebuild happens at least
         every 600 s of simulated time.
