@@ -242,7 +242,10 @@ def _terms(cfg, sc, p, f, st, frames, d_dt, scene, params, steps, rebuild_steps,
             if hasattr(contact, "_clipped_overlap"):  # separating-axis rejection, then the clip slots
                 r = timed(lambda a, b, d: contact._clipped_overlap(h, in_use, a, b, d), (va, vb, d), repeats)
                 n_clip = int(r["out"][1])
-                return entry(r, slots=int(d.shape[0]), clip_slots=int(h.clip_capacity), clipped=n_clip,
+                extra = {}
+                if len(r["out"]) > 2:  # slab clip (k x k) and full clip (the pairs with more slab edges)
+                    extra = dict(wide_slots=int(h.wide_capacity), wide=int(r["out"][2]))
+                return entry(r, slots=int(d.shape[0]), clip_slots=int(h.clip_capacity), clipped=n_clip, **extra,
                              pairs_per_s=int(np.sum(np.asarray(in_use))) / r["median_s"],
                              slots_per_s=int(d.shape[0]) / r["median_s"])
             r = timed(lambda a, b, d: overlap.pairwise_overlap(a, b, jnp.zeros_like(d), d), (va, vb, d), repeats)

@@ -1,7 +1,7 @@
 """Cohesive beam bonds (André et al. 2012) in 2D: axial, shear and bending, with damping.
 
 A bond is an Euler-Bernoulli beam of circular section whose ends are rigidly attached to the
-centroids of its two particles.  The 2D co-rotational law (``physics.md`` section 1.4) is exactly
+centroids of its two particles.  The 2D co-rotational law (``docs/model.md`` section 1.4) is exactly
 ``(F, M) = -dU/d(x, theta)`` of the elastic energy
 
     U = 1/2 k_n (L - L0)^2 + (E_b I_b / L0) (2 psi_i^2 + 2 psi_i psi_j + 2 psi_j^2)

@@ -42,7 +42,7 @@ The pieces:
 * :func:`verify` -- the full, non-smooth run (fracture on) of the specimen loaded to failure,
   started on the quasi-static path, with the measured effective stress-strain curve and peak.
 * :func:`modulus_study` -- the effective modulus against ``E_b`` and ``beam_radius_ratio``
-  compared with the Voigt (uniform-strain) estimate of ``physics.md`` section 7.
+  compared with the Voigt (uniform-strain) estimate of ``docs/model.md`` section 7.
 * :func:`add_calibrate_parser` / :func:`calibrate_command` -- ``seaice-jax calibrate CONFIG.toml
   [--out fitted.toml]``.
 
@@ -1121,7 +1121,7 @@ def _summary(res: FitResult) -> str:
 
 # ============================================================================ Voigt estimate
 def voigt_estimate(specimen: Specimen, params: Params) -> dict:
-    """Uniform-strain (Voigt) estimates of the 2D modulus and Poisson ratio (``physics.md`` 7).
+    """Uniform-strain (Voigt) estimates of the 2D modulus and Poisson ratio (``docs/model.md`` 7).
 
     ``formula``: the section's closed form ``E = (2 Z phi / pi) k_n (k_n + k_t) / (3 k_n + k_t) / h``,
     ``nu = (k_n - k_t) / (3 k_n + k_t)`` with ``Z = 2 B / N``, ``phi = 1`` (a tessellation) and

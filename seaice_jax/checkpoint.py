@@ -54,5 +54,19 @@ def load(path) -> tuple:
     if not isinstance(rec, dict) or rec.get("format") != FORMAT:
         raise ConfigError(f"checkpoint {str(path)!r}: not a seaice_jax checkpoint (format {rec.get('format')!r} "
                           f"if a dict), expected {FORMAT!r}")
-    state = jax.tree_util.tree_map(jax.numpy.asarray, rec["state"])
+    host = _upgrade(rec["state"])
+    state = jax.tree_util.tree_map(jax.numpy.asarray, host)
     return state, rec["config"], rec["schedule"]
+
+
+def _upgrade(state):
+    """A state pickled before the slab clip (no ``n_wide`` count, no full-clip slots) made current:
+    the missing count is 0 and the full clip gets its default share of the clip slots."""
+    from . import contact
+
+    h = state.extra.get("contact") if state.extra else None
+    if h is not None and "n_wide" not in vars(h):
+        object.__setattr__(h, "n_wide", np.zeros((), np.int32))
+    if h is not None and not h.wide_capacity:
+        object.__setattr__(h, "wide_capacity", contact._default_wide(h.clip_capacity))
+    return state

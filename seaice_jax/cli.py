@@ -27,6 +27,7 @@ def _run_parser(sub):
                        description="Run a scene; frames stream to a netCDF file.")
     p.add_argument("config", nargs="?", help="run configuration (TOML); default: the shipped default scene")
     p.add_argument("--out", help="output netCDF file (default: the config's run.out)")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing output file (default: refuse)")
     p.add_argument("--hours", type=float, help="simulated duration [h] (default: the config's run.hours)")
     p.add_argument("--dt", type=float, help="timestep [s] (default: --dt-fraction x the stable estimate)")
     p.add_argument("--dt-fraction", type=float, help="the automatic timestep as a fraction of the stable estimate "
@@ -65,6 +66,10 @@ def _cmd_run(args) -> int:
     hours = args.hours if args.hours is not None else spec.hours
     dt = args.dt if args.dt is not None else spec.dt
     out = args.out if args.out is not None else spec.out
+    if out is not None:  # before any work: an existing file is never lost
+        from .io import check_output_path
+
+        check_output_path(out, args.overwrite, "--out" if args.out is not None else "run.out")
     print(f"seaice-jax run {cfg_path}", file=sys.stderr)
     print(f"  scene: {spec.scene.n_active} particles ({spec.scene.n_free} free), "
           f"{spec.scene.n_active_bonds} bonds; {spec.forcing.describe()}", file=sys.stderr)
@@ -81,14 +86,14 @@ def _cmd_run(args) -> int:
             traj = resume(spec.scene, spec.params, spec.forcing, args.resume, out=out, keep_frames=False,
                           frames_per_chunk=args.frames_per_chunk,
                           progress=not args.quiet, metadata=meta, checkpoint=args.checkpoint,
-                          checkpoint_every_s=args.checkpoint_every)
+                          checkpoint_every_s=args.checkpoint_every, overwrite=args.overwrite)
         else:
             traj = run(
                 spec.scene, spec.params, spec.forcing, duration=hours * 3600.0, dt=dt,
                 output_interval=spec.output_interval_s, config=config, out=out, keep_frames=False,
                 progress=not args.quiet, force=args.force or spec.force, metadata=meta,
                 dt_fraction=args.dt_fraction if args.dt_fraction is not None else spec.dt_fraction,
-                checkpoint=args.checkpoint, checkpoint_every_s=args.checkpoint_every,
+                checkpoint=args.checkpoint, checkpoint_every_s=args.checkpoint_every, overwrite=args.overwrite,
             )
     except DivergenceError as e:
         print(f"seaice-jax: {e}", file=sys.stderr)

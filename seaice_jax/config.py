@@ -6,7 +6,7 @@ no array (those are ``Scene`` / ``State`` / ``Forcing``).
 
 The usual way to get one is :func:`Config.for_scene`, which switches on exactly the terms the
 scene and forcing need -- a scene without bonds traces no bond code, a scene without wind no wind
-code (DESIGN.md invariant 3) -- and then applies the user's overrides.
+code (``docs/model.md`` 10.1, invariant 3) -- and then applies the user's overrides.
 """
 
 from __future__ import annotations
@@ -67,7 +67,11 @@ class Config:
       contact_clip_capacity: slots of the exact polygon clip, which runs only on the narrow-phase
         pairs that an exact separating-axis test (the centre line) cannot prove apart (0: chosen from the
         scene, 1.5 x those pairs at the reference configuration + 64; it doubles on overflow; at most
-        the narrow-phase capacity).
+        the narrow-phase capacity).  The clip runs on the edges that meet each pair's overlap slab
+        (``overlap.slab_overlap``, exact).
+      contact_wide_capacity: slots of the full clip (all edges), for the clipped pairs whose slab
+        meets more than ``overlap.SLAB_EDGES`` edges of a polygon (0: 1.5 x those at the reference
+        configuration + 16; it doubles on overflow; at most the clip capacity).
       contact_rebuild_steps: steps between two broad-phase rebuilds (a divisor of
         ``steps_per_frame``; 0: every frame).  ``run`` sets it so that a rebuild happens at least
         every 600 s of simulated time.
@@ -96,6 +100,7 @@ class Config:
     contact_skin: float = 0.0
     contact_narrow_capacity: int = 0
     contact_clip_capacity: int = 0
+    contact_wide_capacity: int = 0
     contact_rebuild_steps: int = 0
 
     def __post_init__(self):

@@ -12,7 +12,10 @@ West et al. (2022) section 3.3 and Table 1 (``k_np``, ``k_r``, ``mu_r``, ``zeta_
   the exact rate ``dA/dt`` for the rigid motion of both particles.  Before the clip, an exact
   separating-axis test along the centre line (``overlap.separated_on_axis``, ``O(V + W)``) rejects
   the pairs that are provably apart (second neighbours in a bonded sheet, floes across a lead);
-  the rest are compacted into ``clip_capacity`` slots (``FLAG_CLIP`` if more), and a rejected pair
+  the rest are clipped on the edges that meet the pair's overlap slab along the centre line
+  (``overlap.slab_overlap``: at most ``overlap.SLAB_EDGES`` per polygon, the same overlap from a
+  ``k x k`` table instead of ``V x W``) in ``clip_capacity`` slots (``FLAG_CLIP`` if more), or, the
+  few with more slab edges, on all edges in ``wide_capacity`` slots (``FLAG_WIDE``); a rejected pair
   gets the empty overlap, exactly what the clip returns for it;
 * the normal law below, and a tangential spring capped by Coulomb friction.
 
@@ -111,7 +114,7 @@ import numpy as np
 from . import partition, safe
 from .errors import CapacityError, ConfigError
 from .geometry import cross2, perp, rotate
-from .overlap import pairwise_overlap, separated_on_axis
+from .overlap import SLAB_EDGES, pairwise_overlap, separated_on_axis, slab_overlap, slab_test
 
 # the broad phase compiled once per shape (called eagerly on the host, inlined under a trace)
 _candidate_pairs = jax.jit(partition.candidate_pairs, static_argnames=("capacity", "scan_capacity"))
@@ -126,6 +129,7 @@ _MIN_CAPACITY = 16
 _MIN_SCAN = 64
 _MIN_NARROW = 64
 _MIN_CLIP = 64
+_MIN_WIDE = 16
 
 
 # ----------------------------------------------------------------------------- history
@@ -152,11 +156,15 @@ class ContactHistory:
       n_pairs [] int32           candidate pairs found by the last rebuild
       n_scan [] int32            pairs enumerated by the last rebuild
       n_near [] int32            most pairs in the narrow phase at one step since the rebuild
-      n_clip [] int32            most of those not separated along their centre line (clipped) at one step
+      n_clip [] int32            most of those not separated along their centre line and clipped on the
+                                 slab's edges (``overlap.slab_overlap``) at one step
+      n_wide [] int32            most of those whose slab meets more than ``overlap.SLAB_EDGES`` edges of
+                                 a polygon (clipped on all edges) at one step
     Static (pytree metadata): ``scan_capacity`` (the broad phase's enumeration buffer) and
-    ``narrow_capacity`` (the per-step narrow-phase slots, <= ``C``) and ``clip_capacity`` (the slots
-    of the exact clip, <= ``narrow_capacity``: the narrow pairs that the separating-axis test along
-    the centre line does not reject).
+    ``narrow_capacity`` (the per-step narrow-phase slots, <= ``C``), ``clip_capacity`` (the slots
+    of the slab clip, <= ``narrow_capacity``: the narrow pairs that the separating-axis test along
+    the centre line does not reject) and ``wide_capacity`` (the slots of the full clip, for the
+    pairs of those with more slab edges than the slab clip lists).
     """
 
     pair_i: Any
@@ -180,9 +188,11 @@ class ContactHistory:
     n_scan: Any
     n_near: Any
     n_clip: Any
+    n_wide: Any
     scan_capacity: int = 0
     narrow_capacity: int = 0
     clip_capacity: int = 0
+    wide_capacity: int = 0
 
     @property
     def capacity(self) -> int:
@@ -192,7 +202,7 @@ class ContactHistory:
         return dataclasses.replace(self, **kw)
 
 
-_META = ["scan_capacity", "narrow_capacity", "clip_capacity"]
+_META = ["scan_capacity", "narrow_capacity", "clip_capacity", "wide_capacity"]
 _DATA = [f.name for f in dataclasses.fields(ContactHistory) if f.name not in _META]
 jax.tree_util.register_dataclass(ContactHistory, data_fields=_DATA, meta_fields=_META)
 
@@ -229,16 +239,17 @@ def _concrete(x):
 
 
 def _resolve(config, scene, dtype):
-    """Host: ``(capacity, scan_capacity, narrow_capacity, clip_capacity, skin, radius_typ)`` from the
-    Config or, for zeros, from the scene at its reference configuration."""
-    for name in ("contact_capacity", "contact_scan_capacity", "contact_narrow_capacity", "contact_clip_capacity"):
+    """Host: ``(capacity, scan_capacity, narrow_capacity, clip_capacity, wide_capacity, skin, radius_typ)``
+    from the Config or, for zeros, from the scene at its reference configuration."""
+    for name in ("contact_capacity", "contact_scan_capacity", "contact_narrow_capacity", "contact_clip_capacity",
+                 "contact_wide_capacity"):
         v = getattr(config, name)
         if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 0:
             raise ConfigError(f"config.{name} = {v!r}: must be an integer >= 0 (0: chosen from the scene)")
     if not (config.contact_skin >= 0 and math.isfinite(config.contact_skin)):
         raise ConfigError(f"config.contact_skin = {config.contact_skin!r}: must be >= 0 [m] (0: chosen from the scene)")
     cap, scan, narrow = int(config.contact_capacity), int(config.contact_scan_capacity), int(config.contact_narrow_capacity)
-    clip = int(config.contact_clip_capacity)
+    clip, wide = int(config.contact_clip_capacity), int(config.contact_wide_capacity)
     verts, act = _concrete(scene.vertices), _concrete(scene.active)
     if verts is None or act is None:
         # traced scene (e.g. inside the jitted ``simulate``): sizes from the array shapes only
@@ -249,7 +260,8 @@ def _resolve(config, scene, dtype):
         r = partition.bounding_radius(jnp.asarray(scene.vertices, dtype))
         r_typ = jnp.nanmedian(jnp.where(jnp.asarray(scene.active), r, jnp.nan))
         skin = config.contact_skin if config.contact_skin > 0 else SKIN_FRACTION * r_typ
-        return cap, scan, narrow, min(clip or narrow, narrow), skin, r_typ
+        clip = min(clip or narrow, narrow)
+        return cap, scan, narrow, clip, min(wide or _default_wide(clip), clip), skin, r_typ
     r = np.sqrt(np.max(np.sum(verts.astype(np.float64) ** 2, axis=-1), axis=-1))
     act = act.astype(bool)
     r_typ = float(np.median(r[act])) if act.any() else 1.0
@@ -276,12 +288,14 @@ def _resolve(config, scene, dtype):
         n_near = int(np.sum(is_near))
         # of those, the pairs the separating-axis test cannot prove apart (the clip's load now)
         ii, jj, dn = pl.i[v][is_near], pl.j[v][is_near], dd[is_near]
-        n_clip = 0
+        n_clip = n_wide = 0
         if len(ii):
             with jax.ensure_compile_time_eval():
-                n_clip = int(np.sum(~np.asarray(separated_on_axis(
+                sep, ka, kb = (np.asarray(x) for x in slab_test(
                     jnp.asarray(verts[ii], dtype), jnp.asarray(dn[:, None, :] + verts[jj], dtype),
-                    jnp.asarray(dn, dtype)))))
+                    jnp.asarray(dn, dtype)))
+            is_wide = ~sep & (np.maximum(ka, kb) > SLAB_EDGES)
+            n_clip, n_wide = int(np.sum(~sep & ~is_wide)), int(np.sum(is_wide))
         scan = scan or int(math.ceil(1.5 * n_scan)) + _MIN_SCAN
         cap = cap or int(math.ceil(1.5 * n_pairs)) + _MIN_CAPACITY
         # the narrow phase runs on every one of its slots each step, so it starts small (what the
@@ -292,9 +306,16 @@ def _resolve(config, scene, dtype):
         # start of a run most near pairs of a bonded sheet are second neighbours, apart; in a pack of
         # floes nearly all touch
         clip = clip or int(math.ceil(1.5 * n_clip)) + _MIN_CLIP
+        wide = wide or int(math.ceil(1.5 * n_wide)) + _MIN_WIDE
     narrow = min(narrow, cap)
-    clip = clip or narrow
-    return cap, scan, narrow, min(clip, narrow), skin, r_typ
+    clip = min(clip or narrow, narrow)
+    return cap, scan, narrow, clip, min(wide or _default_wide(clip), clip), skin, r_typ
+
+
+def _default_wide(clip: int) -> int:
+    """Full-clip slots when nothing was measured: a sixteenth of the slab-clip slots (the measured
+    share of wide pairs is < 0.1% in a pressed pack and in the broken Nares ice)."""
+    return max(_MIN_WIDE, clip // 16)
 
 
 def sized_config(config, scene):
@@ -303,14 +324,14 @@ def sized_config(config, scene):
     is traced and sizes could only be guessed from array shapes) gets tight buffers."""
     if not config.contact:
         return config
-    cap, scan, narrow, clip, skin, _ = _resolve(config, scene.to_numpy() if hasattr(scene, "to_numpy") else scene,
-                                                config.dtype)
+    cap, scan, narrow, clip, wide, skin, _ = _resolve(
+        config, scene.to_numpy() if hasattr(scene, "to_numpy") else scene, config.dtype)
     return config.replace(contact_capacity=int(cap), contact_scan_capacity=int(scan),
                           contact_narrow_capacity=int(narrow), contact_clip_capacity=int(clip),
-                          contact_skin=float(skin))
+                          contact_wide_capacity=int(wide), contact_skin=float(skin))
 
 
-def _empty_history(n, capacity, scan_capacity, narrow_capacity, clip_capacity, skin, radius_typ, dtype):
+def _empty_history(n, capacity, scan_capacity, narrow_capacity, clip_capacity, wide_capacity, skin, radius_typ, dtype):
     c = capacity
     zf = jnp.zeros((c,), dtype)
     zi = jnp.asarray(0, jnp.int32)
@@ -319,8 +340,9 @@ def _empty_history(n, capacity, scan_capacity, narrow_capacity, clip_capacity, s
         pair_bond=jnp.full((c,), -1, jnp.int32), valid=jnp.zeros((c,), bool),
         xi=zf, ridged=zf, offset=zf, was_intact=jnp.zeros((c,), bool), f_n=zf, f_t=zf,
         d_ref=jnp.zeros((c, 2), dtype), reach=zf, u_ref=jnp.zeros((n, 2), dtype), skin=jnp.asarray(skin, dtype), radius_typ=jnp.asarray(radius_typ, dtype),
-        max_dev=jnp.asarray(0.0, dtype), flags=zi, n_pairs=zi, n_scan=zi, n_near=zi, n_clip=zi,
+        max_dev=jnp.asarray(0.0, dtype), flags=zi, n_pairs=zi, n_scan=zi, n_near=zi, n_clip=zi, n_wide=zi,
         scan_capacity=int(scan_capacity), narrow_capacity=int(narrow_capacity), clip_capacity=int(clip_capacity),
+        wide_capacity=int(wide_capacity),
     )
 
 
@@ -341,9 +363,9 @@ def init_history(config, scene, dtype) -> ContactHistory:
     Args:
       config: the run's Config; scene: device or host scene; dtype: floating dtype of the state.
     """
-    cap, scan, narrow, clip, skin, r_typ = _resolve(config, scene, dtype)
+    cap, scan, narrow, clip, wide, skin, r_typ = _resolve(config, scene, dtype)
     n = int(np.shape(scene.area)[0])
-    h = _empty_history(n, cap, scan, narrow, clip, skin, r_typ, dtype)
+    h = _empty_history(n, cap, scan, narrow, clip, wide, skin, r_typ, dtype)
     x = jnp.asarray(scene.x_ref, dtype)
     radius = partition.bounding_radius(jnp.asarray(scene.vertices, dtype))
     intact = jnp.asarray(scene.bond_active).astype(bool)
@@ -416,21 +438,30 @@ def elastic_stiffness(params, scene, i, j):
 
 def _clipped_overlap(h, in_use, va, vb, d):
     """:func:`~seaice_jax.overlap.pairwise_overlap` of the ``K`` narrow-phase slots, computed only
-    for the pairs the exact separating-axis test along the centre line ``d`` cannot reject,
-    compacted into ``h.clip_capacity`` slots; a rejected pair gets the empty overlap (all zeros,
-    exactly what the clip returns for it).  Returns ``(Overlap [K], n_clip)``."""
+    for the pairs the exact separating-axis test along the centre line ``d`` cannot reject: on the
+    edges that meet the pair's overlap slab (``overlap.slab_overlap``, ``SLAB_EDGES`` per polygon,
+    compacted into ``h.clip_capacity`` slots), or on all edges for the few pairs with more slab
+    edges (``h.wide_capacity`` slots).  A rejected pair gets the empty overlap (all zeros, exactly
+    what the clip returns for it).  Returns ``(Overlap [K], n_clip, n_wide)``."""
     k = in_use.shape[0]
-    k2 = h.clip_capacity
-    maybe = in_use & ~separated_on_axis(va, vb, d)
-    csum = jnp.cumsum(maybe.astype(jnp.int32))
-    sel = jnp.searchsorted(csum, jnp.arange(1, k2 + 1, dtype=jnp.int32), side="left").astype(jnp.int32)
-    q = jnp.minimum(sel, k - 1)
-    ov = pairwise_overlap(va[q], vb[q], jnp.zeros_like(d[q]), d[q])
+    separated, count_a, count_b = slab_test(va, vb, d)
+    maybe = in_use & ~separated
+    wide = maybe & (jnp.maximum(count_a, count_b) > SLAB_EDGES)
 
-    def back(x):  # unused clip slots (sel = K) are dropped
-        return jnp.zeros((k,) + x.shape[1:], x.dtype).at[sel].set(x, mode="drop")
+    def compact(mask, slots):
+        csum = jnp.cumsum(mask.astype(jnp.int32))
+        sel = jnp.searchsorted(csum, jnp.arange(1, slots + 1, dtype=jnp.int32), side="left").astype(jnp.int32)
+        return sel, jnp.minimum(sel, k - 1), csum[-1]
 
-    return jax.tree_util.tree_map(back, ov), csum[-1]
+    sel, q, n_clip = compact(maybe & ~wide, h.clip_capacity)
+    ov = slab_overlap(va[q], vb[q], d[q], jnp.zeros_like(d[q]), d[q])
+    sel_w, q_w, n_wide = compact(wide, h.wide_capacity)
+    ov_w = pairwise_overlap(va[q_w], vb[q_w], jnp.zeros_like(d[q_w]), d[q_w])
+
+    def back(x, x_w):  # the two slot sets are disjoint; unused slots (sel = K) are dropped
+        return jnp.zeros((k,) + x.shape[1:], x.dtype).at[sel].set(x, mode="drop").at[sel_w].set(x_w, mode="drop")
+
+    return jax.tree_util.tree_map(back, ov, ov_w), n_clip, n_wide
 
 
 def pair_loads(config, ctx, u, theta, vel, omega, bond_intact, history: ContactHistory, dt):
@@ -483,7 +514,7 @@ def pair_loads(config, ctx, u, theta, vel, omega, bond_intact, history: ContactH
     # --- narrow phase in the frame of particle i (float32: coordinates of the pair's size)
     va = rotate(sc.vertices[i], theta[i][:, None])
     vb = d[:, None, :] + rotate(sc.vertices[j], theta[j][:, None])
-    ov, n_clip = _clipped_overlap(h, in_use, va, vb, d)
+    ov, n_clip, n_wide = _clipped_overlap(h, in_use, va, vb, d)
     area = jnp.where(in_use, ov.area, 0.0)
     length = ov.length
     n_c = jnp.where((length > 0)[:, None], ov.normal, safe.unit(d)[0])
@@ -553,10 +584,12 @@ def pair_loads(config, ctx, u, theta, vel, omega, bond_intact, history: ContactH
     dev = jnp.sqrt(jnp.max(jnp.where(sc.active, jnp.sum((shift - mid[None, :]) ** 2, axis=-1), 0.0)))
     flags = (h.flags | jnp.where(dev > 0.5 * h.skin, partition.FLAG_SKIN, 0)
              | jnp.where(n_near > k_cap, partition.FLAG_NARROW, 0)
-             | jnp.where(n_clip > h.clip_capacity, partition.FLAG_CLIP, 0)).astype(jnp.int32)
+             | jnp.where(n_clip > h.clip_capacity, partition.FLAG_CLIP, 0)
+             | jnp.where(n_wide > h.wide_capacity, partition.FLAG_WIDE, 0)).astype(jnp.int32)
     new = new.replace(max_dev=jnp.maximum(h.max_dev, dev), flags=flags,
                       n_near=jnp.maximum(h.n_near, n_near.astype(jnp.int32)),
-                      n_clip=jnp.maximum(h.n_clip, n_clip.astype(jnp.int32)))
+                      n_clip=jnp.maximum(h.n_clip, n_clip.astype(jnp.int32)),
+                      n_wide=jnp.maximum(h.n_wide, n_wide.astype(jnp.int32)))
     pairs = {
         "pair": sel, "i": i, "j": j, "in_use": in_use, "area": area, "elastic_area": a_e, "length": length,
         "normal": n_c, "point": r_i, "area_rate": area_rate, "k_e": k_e, "f_n": f_n, "f_t": f_t, "force": force,
@@ -619,7 +652,8 @@ def grow(config, state):
     n_pairs, n_scan = int(np.max(np.asarray(h.n_pairs))), int(np.max(np.asarray(h.n_scan)))
     n_near = int(np.max(np.asarray(h.n_near)))
     n_clip = int(np.max(np.asarray(h.n_clip)))
-    clip = h.clip_capacity
+    n_wide = int(np.max(np.asarray(h.n_wide)))
+    clip, wide = h.clip_capacity, h.wide_capacity
     r = float(np.max(np.asarray(h.radius_typ)))
     new_cap, new_scan, new_narrow, new_skin = cap, scan, narrow, skin
     if flags & partition.FLAG_SCAN:
@@ -641,13 +675,17 @@ def grow(config, state):
     if flags & partition.FLAG_CLIP:
         new_clip = max(2 * clip, int(math.ceil(1.5 * n_clip)))
     new_clip = min(new_clip, new_narrow)  # grown only on its own overflow: its slots are the costly ones
+    new_wide = wide
+    if flags & partition.FLAG_WIDE:
+        new_wide = max(2 * wide, int(math.ceil(1.5 * n_wide)))
+    new_wide = min(new_wide, new_clip)
     print(f"seaice_jax: contact: {describe_flags(flags)} exceeded -> pair capacity {cap} -> {new_cap}, "
           f"scan capacity {scan} -> {new_scan}, narrow-phase capacity {narrow} -> {new_narrow}, "
-          f"clip capacity {clip} -> {new_clip}, "
+          f"clip capacity {clip} -> {new_clip}, full-clip capacity {wide} -> {new_wide}, "
           f"skin {skin:.4g} -> {new_skin:.4g} m", file=sys.stderr)
     return config.replace(contact_capacity=new_cap, contact_scan_capacity=new_scan,
                           contact_narrow_capacity=new_narrow, contact_clip_capacity=new_clip,
-                          contact_skin=float(new_skin))
+                          contact_wide_capacity=new_wide, contact_skin=float(new_skin))
 
 
 def resize_history(config, state, scene):
@@ -659,6 +697,7 @@ def resize_history(config, state, scene):
         raise ConfigError("resize_history: config.contact_capacity and contact_scan_capacity must be set (> 0)")
     narrow = min(int(config.contact_narrow_capacity) or cap, cap)
     clip = min(int(config.contact_clip_capacity) or narrow, narrow)
+    wide = min(int(config.contact_wide_capacity) or _default_wide(clip), clip)
     old = h.capacity
     k = min(old, cap)
 
@@ -673,7 +712,8 @@ def resize_history(config, state, scene):
         xi=fit(h.xi, 0), ridged=fit(h.ridged, 0), offset=fit(h.offset, 0), was_intact=fit(h.was_intact, False),
         f_n=fit(h.f_n, 0), f_t=fit(h.f_t, 0), d_ref=None, reach=None, u_ref=h.u_ref, skin=skin, radius_typ=h.radius_typ,
         max_dev=jnp.zeros_like(h.max_dev), flags=jnp.zeros_like(h.flags), n_pairs=h.n_pairs, n_scan=h.n_scan,
-        n_near=h.n_near, n_clip=h.n_clip, scan_capacity=scan, narrow_capacity=narrow, clip_capacity=clip,
+        n_near=h.n_near, n_clip=h.n_clip, n_wide=h.n_wide, scan_capacity=scan, narrow_capacity=narrow,
+        clip_capacity=clip, wide_capacity=wide,
     )
     d_ref, reach = pair_statics(scene, new.pair_i, new.pair_j, jnp.asarray(h.xi).dtype)
     new = new.replace(d_ref=d_ref, reach=reach)

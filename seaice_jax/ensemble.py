@@ -117,7 +117,7 @@ def run_ensemble(
 
             raise CapacityError(
                 f"ensemble member {over.index(True)}: a contact buffer overflowed; give larger "
-                "Config.contact_capacity / contact_scan_capacity / contact_narrow_capacity / contact_clip_capacity / contact_skin")
+                "Config.contact_capacity / contact_scan_capacity / contact_narrow_capacity / contact_clip_capacity / contact_wide_capacity / contact_skin")
     bad = np.asarray(states.bad_step)
     if np.any(bad >= 0):
         k = int(np.argmax(bad >= 0))

@@ -1,6 +1,6 @@
 """Fracture: the non-local stress of each particle, the Mohr-Coulomb envelope, bonds broken as masks.
 
-West et al. (2022) section 3.2, eqs. 5-10; ``physics.md`` sections 2, 3 and 12.5.
+West et al. (2022) section 3.2, eqs. 5-10; ``docs/model.md`` sections 2, 3 and 12.5.
 
 * :func:`nonlocal_stress` -- eq. 10, the symmetric Cauchy stress of every particle from the beam
   forces of the bonds it still has, ``Omega = area x thickness``.
@@ -15,7 +15,7 @@ West et al. (2022) section 3.2, eqs. 5-10; ``physics.md`` sections 2, 3 and 12.5
   direction; ``"local"`` mode tests every bond on its own (to measure the paper's claim that local
   failure fragments more).
 
-Gradient policy (DESIGN.md "Differentiability"): the stresses and margins are differentiable; the
+Gradient policy (``docs/model.md`` 10.3): the stresses and margins are differentiable; the
 masks are hard switches computed from ``lax.stop_gradient`` copies, so the mask never carries a
 gradient and, before anything breaks, a run with fracture on has the same gradient as one without.
 Padding particles (area 0) have zero stress with a zero gradient (``safe.divide``).
@@ -177,7 +177,7 @@ def _segment_sum2(bi_vals, bj_vals, scene, n):
 def _nonlocal_broken(scene, bond_loads, intact, particle_fails, n_1):
     """Bonds broken by the particles that fail (``[B]`` bool), all inputs gradient-free.
 
-    Side rule (the paper does not say which side; ``physics.md`` 2.3 option (a)).  For a failing
+    Side rule (the paper does not say which side; ``docs/model.md`` 2.3).  For a failing
     particle p, each intact bond b of p lies on the side ``+`` or ``-`` of the plane through p's
     centroid perpendicular to ``n_1(p)``, by the sign of ``(x_neighbour - x_p) . n_1(p)`` with the
     current chord (a bond exactly in the plane is on neither side and survives).  The side whose

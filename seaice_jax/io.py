@@ -151,23 +151,52 @@ def write_scene(path: str | Path, scene: Scene, meta: dict | None = None):
             _write_static(ds, scene)
 
 
+def check_output_path(path, overwrite: bool = False, what: str = "out") -> Path:
+    """Host, before any work: ``path`` as a Path, or a one-line :class:`ConfigError` if an output file
+    cannot go there -- it exists (and ``overwrite`` is False), it is a directory, or its folder
+    cannot be created or written."""
+    path = Path(path)
+    if path.is_dir():
+        raise ConfigError(f"{what} = {str(path)!r}: is a directory, expected a file name")
+    if path.exists() and not overwrite:
+        raise ConfigError(f"{what} = {str(path)!r}: the file exists; give another name, or overwrite it "
+                          "(--overwrite / overwrite=True)")
+    parent = path.parent
+    try:
+        parent.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise ConfigError(f"{what} = {str(path)!r}: cannot create its folder ({e.strerror})") from None
+    if not os.access(parent, os.W_OK):
+        raise ConfigError(f"{what} = {str(path)!r}: its folder {str(parent)!r} is not writable")
+    return path
+
+
 class TrajectoryWriter:
     """Streams frames to a netCDF4 file, chunk by chunk (memory stays flat).
+
+    The frames go to a temporary file beside ``path`` (``.NAME.part-XXXX``, synced after every chunk,
+    so a killed run leaves a readable file of its completed chunks); :meth:`close` renames it to
+    ``path`` -- also after a divergence or an interrupt, with the frames written so far.  An existing
+    ``path`` is replaced only with ``overwrite=True`` (and only then, at the rename).
 
     Args:
       path: output file (its folder is created).
       scene: the static geometry (numpy Scene).
       params, config: plain dicts for the attributes.
       meta: extra global attributes.
+      overwrite: allow replacing an existing ``path``.
     """
 
-    def __init__(self, path, scene: Scene, params: dict, config: dict, meta: dict | None = None):
+    def __init__(self, path, scene: Scene, params: dict, config: dict, meta: dict | None = None,
+                 overwrite: bool = False):
         import netCDF4
 
-        self.path = Path(path)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.path = check_output_path(path, overwrite)
         self.scene = scene.to_numpy()
-        self.ds = netCDF4.Dataset(self.path, "w", format="NETCDF4")
+        fd, tmp = tempfile.mkstemp(prefix=f".{self.path.name}.part-", dir=self.path.parent)
+        os.close(fd)
+        self.tmp = Path(tmp)
+        self.ds = netCDF4.Dataset(self.tmp, "w", format="NETCDF4")
         self.ds.createDimension("time", None)
         _global_attrs(self.ds, "seaice_jax run", params, config, meta)
         _write_static(self.ds, self.scene)
@@ -222,8 +251,13 @@ class TrajectoryWriter:
         ds.sync()
 
     def close(self):
+        """Close the file and move it into place (idempotent)."""
         if self.ds.isopen():
             self.ds.close()
+        if self.tmp is not None and self.tmp.exists():
+            chmod_like_new_file(self.tmp)
+            os.replace(self.tmp, self.path)
+        self.tmp = None
 
 
 def _open(path):

@@ -34,7 +34,8 @@ Overflow is never silent: ``flags`` is a bitmask -- :data:`FLAG_PAIRS` (more acc
 were needed (lower bounds when the scan itself overflowed).  ``contact.py`` adds
 :data:`FLAG_SKIN` when a particle has moved more than half the skin since the list was built, and
 :data:`FLAG_NARROW` when more pairs touch (bounding circles) than its narrow-phase slots hold, and
-:data:`FLAG_CLIP` when more of those pass its separating-axis test than its clip slots hold.
+:data:`FLAG_CLIP` when more of those pass its separating-axis test than its clip slots hold, and
+:data:`FLAG_WIDE` when more of those need the full clip than its slots for it hold.
 """
 
 from __future__ import annotations
@@ -50,8 +51,10 @@ FLAG_SKIN = 4
 FLAG_GRID = 8
 FLAG_NARROW = 16
 FLAG_CLIP = 32
+FLAG_WIDE = 64
 FLAG_NAMES = {FLAG_PAIRS: "pair capacity", FLAG_SCAN: "scan capacity", FLAG_SKIN: "skin",
-              FLAG_GRID: "grid size", FLAG_NARROW: "narrow-phase capacity", FLAG_CLIP: "clip capacity"}
+              FLAG_GRID: "grid size", FLAG_NARROW: "narrow-phase capacity", FLAG_CLIP: "clip capacity",
+              FLAG_WIDE: "full-clip capacity"}
 
 _INT_MAX = 2**31 - 1
 

@@ -279,6 +279,7 @@ def run(
     checkpoint: str | Path | None = None,
     checkpoint_every_s: float = 600.0,
     primed: bool = False,
+    overwrite: bool = False,
 ) -> Trajectory:
     """Run ``scene`` for ``duration`` seconds.
 
@@ -295,8 +296,10 @@ def run(
       config: static configuration (default: :meth:`Config.for_scene`); its ``steps_per_frame`` is
         set from ``output_interval``.
       state: initial state (default: at rest); e.g. read from an output file for a restart.
-      out: netCDF file to stream frames to (written chunk by chunk; memory stays flat when
-        ``keep_frames=False``).
+      out: netCDF file to stream frames to (written chunk by chunk to a temporary file beside it,
+        renamed to ``out`` at the end, also after a divergence or an interrupt; memory stays flat
+        when ``keep_frames=False``).  An existing ``out`` is refused before any work unless
+        ``overwrite``.
       keep_frames: keep every frame in memory (else only the first and the last).
       progress: print a progress line to stderr (default: when stderr is a terminal or ``out``).
       force: run even if ``dt`` is above the stable estimate.
@@ -326,6 +329,8 @@ def run(
     _check_forcing_shapes(scene, forcing)
     if not (isinstance(dt_fraction, (int, float)) and 0 < dt_fraction <= 1):
         raise ConfigError(f"dt_fraction = {dt_fraction!r}: must be in (0, 1] (a fraction of the stable estimate)")
+    if out is not None:
+        io.check_output_path(out, overwrite)
 
     t_est0 = _time.perf_counter()
     est = stable_timestep(scene, params, forcing, config)
@@ -372,7 +377,7 @@ def run(
     config_dict = json_dict(config)
     meta = {"dt": dt, "dt_estimate": est.dt_max, "forcing": forcing.describe(), "physics": config.describe()}
     meta.update(metadata or {})
-    writer = io.TrajectoryWriter(out, scene_np, params_dict, config_dict, meta) if out is not None else None
+    writer = io.TrajectoryWriter(out, scene_np, params_dict, config_dict, meta, overwrite=overwrite) if out is not None else None
 
     first = jax.device_get(observe(config, state, d_scene))
     first = add_floe_ids({k: np.asarray(v)[None] for k, v in first.items()}, scene_np)

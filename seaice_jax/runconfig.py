@@ -54,7 +54,7 @@ _SHEET_KEYS = {"nx", "ny", "spacing", "jitter", "seed", "wall", "cohesion_seed"}
 _FIELD_KEYS = {"kind", "velocity", "ramp_hours", "file", "u", "v", "time", "x", "y"}
 _PHYSICS_KEYS = {"bonds", "wind", "ocean_drag", "spin_drag", "contact", "fracture", "fracture_mode", "max_speed",
                  "contact_capacity", "contact_scan_capacity", "contact_skin", "contact_narrow_capacity",
-                 "contact_clip_capacity", "contact_rebuild_steps"}
+                 "contact_clip_capacity", "contact_wide_capacity", "contact_rebuild_steps"}
 _RUN_KEYS = {"hours", "dt", "dt_fraction", "output_interval_s", "precision", "integrator", "out", "force", "frames_per_chunk"}
 
 

@@ -1,6 +1,6 @@
 """One explicit step, assembled from ``Config`` by a factory.
 
-Order of a step (DESIGN.md "The step"), each term only if ``Config`` switches it on -- a term
+Order of a step (``docs/model.md`` 10.2 and 6.2), each term only if ``Config`` switches it on -- a term
 that is off is never traced:
 
 1. kinematics: the integrator's drift (velocity Verlet: half kick, then drift);

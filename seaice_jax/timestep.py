@@ -4,7 +4,7 @@ The explicit integrators here (velocity Verlet with the damping force taken at t
 velocity, and symplectic Euler) applied to one damped mode ``x'' + 2 zeta w x' + w^2 x = 0`` are
 stable for
 
-    w dt < 2 (sqrt(1 + zeta^2) - zeta)                                    (physics.md 6.1)
+    w dt < 2 (sqrt(1 + zeta^2) - zeta)                                    (docs/model.md 6.1)
 
 (derived from the 2x2 amplification matrix: trace ``2 - h^2 - 2 zeta h``, determinant
 ``1 - 2 zeta h`` with ``h = w dt``; checked numerically in ``tests/test_timestep.py``).

@@ -74,7 +74,7 @@ def test_damping_never_adds_energy():
 
 def test_classic_end_forces_two_particles():
     """Rotating particle 0 alone by psi: moments 4EI psi/L on it, 2EI psi/L on the other,
-    transverse forces 6 EI psi / L^2 (Euler-Bernoulli element, physics.md 1.4)."""
+    transverse forces 6 EI psi / L^2 (Euler-Bernoulli element, docs/model.md 1.4)."""
     scene = chain(2, a=1000.0, fixed_first=False)
     params = sj.Params(beam_radius_ratio=0.5, zeta_b=0.0)
     cfg = sj.Config.for_scene(scene, None)

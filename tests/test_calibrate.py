@@ -105,7 +105,7 @@ def test_modulus_exactly_linear_in_E_b_and_solve_converged(small):
 
 def test_voigt_estimate_on_triangular_lattice():
     """Regular hexagons (a triangular lattice of centroids, bond length a), nearly central forces:
-    the uniform-strain (Voigt) estimate of physics.md 7 is exact for an infinite Bravais lattice,
+    the uniform-strain (Voigt) estimate of docs/model.md 7 is exact for an infinite Bravais lattice,
     E = 2 k_n / (sqrt(3) h), nu = 1/3.  The network estimate equals B k_n a^2 / (3 A h) (B bonds on
     the area A), and the measured mid-height modulus and Poisson ratio of the clamped block agree
     with the lattice values (no non-affine relaxation in a Bravais lattice)."""

@@ -115,7 +115,7 @@ def test_scene_needs_contact():
 
 @pytest.mark.slow
 def test_contact_is_traced_only_where_pairs_can_meet():
-    """DESIGN.md invariant 3: one bonded sheet without fracture traces no contact code (read from
+    """docs/model.md 10.1, invariant 3: one bonded sheet without fracture traces no contact code (read from
     the lowered program), a scene of loose floes does."""
     from seaice_jax.step import traced_terms
 
@@ -475,13 +475,60 @@ def test_separating_axis_rejection_changes_nothing(monkeypatch):
         return contact.pair_loads(cfg, ctx, s.u, s.theta, s.vel, s.omega, s.bond_intact, s.extra["contact"], 0.25)
 
     pairs, h1 = jax.jit(lambda s: loads(s))(st)
-    monkeypatch.setattr(contact, "separated_on_axis", lambda va, vb, axis: jnp.zeros(va.shape[0], bool))
+    real_test = contact.slab_test
+
+    def never_separated(va, vb, axis):
+        sep, count_a, count_b = real_test(va, vb, axis)
+        return jnp.zeros_like(sep), count_a, count_b
+
+    monkeypatch.setattr(contact, "slab_test", never_separated)
     pairs0, h0 = jax.jit(lambda s: loads(s))(st)  # a new function: traced again, with the patch
-    rejected = int(h1.n_near) - int(h1.n_clip)
+    rejected = int(h1.n_near) - int(h1.n_clip) - int(h1.n_wide)
     touching = int(np.sum(np.asarray(pairs["f_n"]) > 0))
     print(f"\n{int(h1.n_near)} pairs near, {rejected} rejected by the separating axis, {touching} in contact")
-    assert rejected > 0 and touching > 10 and int(h0.n_clip) == int(h0.n_near)  # the patch took effect
+    # the patch took effect: every near pair was clipped (slab or full clip)
+    assert rejected > 0 and touching > 10 and int(h0.n_clip) + int(h0.n_wide) == int(h0.n_near)
     for name in pairs:
         np.testing.assert_array_equal(np.asarray(pairs[name]), np.asarray(pairs0[name]), err_msg=name)
     for name in ("xi", "ridged", "offset", "f_n", "f_t", "was_intact", "flags", "max_dev"):
         np.testing.assert_array_equal(np.asarray(getattr(h1, name)), np.asarray(getattr(h0, name)), err_msg=name)
+
+
+def test_slab_clip_equals_the_full_clip_in_a_pressed_pack(monkeypatch):
+    """The contact loads and history of a pressed pack with the clip restricted to the edges meeting
+    each pair's overlap slab (the default) equal those with every pair clipped on all its edges (the
+    slab clip listing no edges, so that every clipped pair takes the full clip), to round-off:
+    the two sum the same Green's-theorem terms in a different grouping (``overlap.slab_test``)."""
+    sheet = sj.sheet(8, 6, spacing=2000.0)
+    pack = sj.scene_from_polygons(sj.scene.build.polygons_of(sheet), fixed=sheet.fixed, bonds="none")
+    forcing = sj.Forcing(wind=sj.forcing.constant(30.0, 5.0))
+    params = sj.Params()
+    pressed = sj.run(pack, params, forcing, duration=1200.0, dt=0.25, output_interval=1200.0, progress=False)
+    st = pressed.final_state
+    h = st.extra["contact"]
+    cfg = contact.sized_config(sj.Config.for_scene(pack, forcing), pack)
+    cfg = cfg.replace(contact_clip_capacity=h.narrow_capacity, contact_wide_capacity=h.narrow_capacity)
+    zero = jnp.zeros((), jnp.int32)  # the counts are maxima since the rebuild: start them afresh
+    h = h.replace(clip_capacity=h.narrow_capacity, wide_capacity=h.narrow_capacity, n_clip=zero, n_wide=zero)
+    st = st.replace(extra={**st.extra, "contact": h})
+    sc = pack.astype(jnp.float64)
+    ctx = make_context(cfg, params.astype(jnp.float64), sc, forcing.astype(jnp.float64))
+
+    def loads(s):
+        return contact.pair_loads(cfg, ctx, s.u, s.theta, s.vel, s.omega, s.bond_intact, s.extra["contact"], 0.25)
+
+    pairs, h1 = jax.jit(loads)(st)
+    monkeypatch.setattr(contact, "SLAB_EDGES", 0)  # every clipped pair is "wide": the full clip
+    pairs0, h0 = jax.jit(lambda s: loads(s))(st)
+    assert int(h1.n_clip) > 10 and int(h1.n_wide) == 0  # the slab clip took every pair ...
+    assert int(h0.n_clip) == 0 and int(h0.n_wide) == int(h1.n_clip)  # ... and the patch the full clip
+    touching = np.asarray(pairs["f_n"]) > 0
+    assert touching.sum() > 10
+    np.testing.assert_array_equal(touching, np.asarray(pairs0["f_n"]) > 0)
+    # Green's sums over k x k against V x W terms: relative round-off of a few eps of the pair's
+    # size (areas ~1e4 m^2 of km floes: ~1e-9 m^2; forces ~k_e x area)
+    for name in ("area", "length", "normal", "point", "area_rate", "f_n", "f_t", "force", "moment_i", "moment_j"):
+        a, b = np.asarray(pairs[name]), np.asarray(pairs0[name])
+        np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-9 * max(np.max(np.abs(b)), 1e-300), err_msg=name)
+    for name in ("in_use", "i", "j", "ridging", "slipping"):
+        np.testing.assert_array_equal(np.asarray(pairs[name]), np.asarray(pairs0[name]), err_msg=name)

@@ -1,4 +1,4 @@
-"""The library never changes global JAX state at import (DESIGN.md invariant 4)."""
+"""The library never changes global JAX state at import (docs/model.md 10.1, invariant 4)."""
 
 import subprocess
 import sys

@@ -117,3 +117,27 @@ def test_bad_forcing_files(tmp_path):
     _write_wind(f, lambda X, Y, t: 0 * X, lambda X, Y, t: 0 * X)
     with pytest.raises(ConfigError, match="'uu' not found"):
         sj.forcing.from_netcdf(f, u="uu")
+
+
+def test_an_existing_output_is_never_lost(small, tmp_path):
+    """An existing output file is refused before any work (one line naming it), and kept intact;
+    ``overwrite=True`` replaces it only when the new run has written its frames; while a run is in
+    flight its frames go to a temporary file beside the output, renamed into place at the end."""
+    import time
+
+    scene, forcing = small
+    out = tmp_path / "run.nc"
+    sj.run(scene, sj.Params(), forcing, duration=600.0, output_interval=300.0, out=out, progress=False)
+    before = out.read_bytes()
+    t0 = time.perf_counter()
+    with pytest.raises(ConfigError) as e:
+        sj.run(scene, sj.Params(), forcing, duration=1200.0, output_interval=300.0, out=out, progress=False)
+    assert "exists" in str(e.value) and str(out) in str(e.value) and "\n" not in str(e.value)
+    assert time.perf_counter() - t0 < 5.0  # refused before the timestep estimate and the compile
+    assert out.read_bytes() == before
+    traj = sj.run(scene, sj.Params(), forcing, duration=1200.0, output_interval=300.0, out=out, progress=False,
+                  overwrite=True)
+    assert sj.read_trajectory(out).n_frames == traj.n_frames == 5
+    assert [p.name for p in tmp_path.iterdir()] == ["run.nc"]  # no temporary file left behind
+    with pytest.raises(ConfigError, match="is a directory"):
+        sj.run(scene, sj.Params(), forcing, duration=600.0, out=tmp_path, progress=False)

@@ -298,7 +298,54 @@ def test_fast_clip_reduction_equals_the_reference_bit_for_bit():
     fi = jnp.asarray(rng.random((200, 8, 8)) < 0.05)
     fo = jnp.asarray(rng.random((200, 8, 8)) < 0.05) & ~fi
     for axis, strict in ((0, False), (1, True)):
-        a = jax.vmap(lambda x, q, i, o: _clip_fast(x, axis, strict, q, i, o))(h, qv, fi, fo)
-        b = jax.vmap(lambda x, q, i, o: _clip_reference(x, axis, strict, q, i, o))(h, qv, fi, fo)
+        h1 = jnp.roll(h, -1, axis=1 + axis)  # the end of each edge: the next vertex
+        a = jax.vmap(lambda x, x1, q, i, o: _clip_fast(x, x1, axis, strict, q, i, o))(h, h1, qv, fi, fo)
+        b = jax.vmap(lambda x, x1, q, i, o: _clip_reference(x, x1, axis, strict, q, i, o))(h, h1, qv, fi, fo)
         for x, y in zip(a, b):
             np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+
+
+def test_slab_clip_equals_the_full_clip(random_pairs):
+    """The clip restricted to the edges that meet a pair's overlap slab (``overlap.slab_overlap``)
+    gives the full clip's overlap, on the random, touching, nested, identical, vertex-touching and
+    sliver pairs above, along the centre line (what the contact term uses) and along a random axis
+    (the argument holds for any axis): every output equal to round-off of the pair's size.  The
+    edge counts route a pair to it only when each polygon has at most ``k`` slab edges; with
+    ``k = V`` every pair is routed, and the slab clip must still agree."""
+    from seaice_jax.overlap import slab_overlap, slab_test
+
+    pairs, kinds, ov = random_pairs
+    va = jnp.asarray(np.stack([pad(a) for a, _ in pairs]))
+    vb = jnp.asarray(np.stack([pad(b) for _, b in pairs]))
+    centre = np.array([b.mean(0) - a.mean(0) for a, b in pairs])
+    rng = np.random.default_rng(11)
+    size = np.maximum(np.max(np.abs(np.asarray(va)), axis=(1, 2)), np.max(np.abs(np.asarray(vb)), axis=(1, 2)))
+    for axis in (centre, rng.normal(size=centre.shape)):
+        ax = jnp.asarray(axis)
+        sep, count_a, count_b = (np.asarray(x) for x in jax.jit(slab_test)(va, vb, ax))
+        for k in (4, V):
+            fits = ~sep & (np.maximum(count_a, count_b) <= k)
+            sl = jax.jit(lambda a, b, x: slab_overlap(a, b, x, k=k))(va, vb, ax)
+            assert fits.sum() > 1000
+            for name in ("area", "moment", "length", "dA_dxa", "dA_dxb", "dA_dtha", "dA_dthb"):
+                # an output of dimension size^p: round-off of a few hundred eps x size^p (the Green
+                # sums group the same segment terms differently).  The centroid is compared as the
+                # first moment area x centroid (what a contact force's lever arm carries): of a
+                # round-off sliver (area 1e-4 m^2 along a 300 m chord) the centroid itself is
+                # ill-conditioned in either clip, its moment is not.
+                p = {"area": 2, "moment": 3, "dA_dtha": 2, "dA_dthb": 2}.get(name, 1)
+
+                def get(o, name=name):
+                    if name == "moment":
+                        return np.asarray(o.area)[:, None] * np.asarray(o.centroid)
+                    return np.asarray(getattr(o, name))
+
+                x, y = get(sl)[fits], get(ov)[fits]
+                tol = 1e-13 * size[fits] ** p
+                err = np.abs(x - y).reshape(len(tol), -1).max(axis=1)
+                assert np.all(err <= tol), (name, k, kinds[fits][np.argmax(err / tol)], float(np.max(err / tol)))
+            # the contact normal is defined where the chord is not round-off
+            good = fits & (np.asarray(ov.length) > 1e-9 * size)
+            np.testing.assert_allclose(np.asarray(sl.normal)[good], np.asarray(ov.normal)[good], atol=1e-9)
+        # a pair the slab clip would truncate is not routed to it: with k = 4, some pairs need more
+        print(f"\n{int(np.sum(~sep & (np.maximum(count_a, count_b) > 4)))} of {int(np.sum(~sep))} clipped pairs need the full clip")

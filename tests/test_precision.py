@@ -1,4 +1,4 @@
-"""float32 bond geometry far from the origin (DESIGN.md: 'Bond geometry in float32')."""
+"""float32 bond geometry far from the origin (docs/model.md 10.4: 'Bond geometry in float32')."""
 
 import jax.numpy as jnp
 import numpy as np

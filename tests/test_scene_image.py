@@ -12,7 +12,7 @@ from _paths import BAFFIN, BAFFIN_LAND, BEAUFORT, CROP, CROP_LAND, NARES_JPG, ne
 
 
 def otsu_reference(values: np.ndarray, nbins: int = 256) -> float:
-    """physics.md 9.1: argmax_t w0 w1 (mu0 - mu1)^2 over a histogram; returns the bin edge."""
+    """docs/model.md 9.1: argmax_t w0 w1 (mu0 - mu1)^2 over a histogram; returns the bin edge."""
     hist, edges = np.histogram(values, bins=nbins, range=(0.0, 1.0))
     centres = 0.5 * (edges[1:] + edges[:-1])
     w0 = np.cumsum(hist)

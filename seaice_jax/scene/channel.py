@@ -1,6 +1,6 @@
 """The idealized channel (Dansereau et al. 2017; the paper's section 5), built in code.
 
-Geometry: ``physics.md`` section 8.1 (the "canonical Nares" channel of ARLEN's LAMMPS input,
+Geometry: ``docs/model.md`` section 8.1 (the "canonical Nares" channel of ARLEN's LAMMPS input,
 a documented public version of Dansereau's; all lengths in km, ``y`` along the channel, the ice
 moving towards ``-y``, ``x`` across).  Box ``0 <= x <= 140``, ``0 <= y <= 240``; side walls 10 km
 wide; the ice region is
@@ -18,7 +18,7 @@ ice, cells cut by the walls become fixed boundary particles, bonded to the ice (
 attached to the coast).  The top (``y = 240 km``) and bottom (``y = 0``) edges are open.
 
 Forcing: ocean at rest; a uniform southward wind ramped linearly from 0 to 22 m/s over 24 h, then
-held (the paper's section 5; ``physics.md`` 5.3): :func:`recommended_forcing`.
+held (the paper's section 5; ``docs/model.md`` 5.3): :func:`recommended_forcing`.
 """
 
 from __future__ import annotations

@@ -2,7 +2,7 @@
 
 The ice is a density ``rho`` on the plane: 1 on the ice region ``D`` (a polygon, e.g. the exact
 union of the ice pixels of a mask), a small ``background`` on the rest of the bounding box
-(``physics.md`` 9.2 needs a density with connected support for the Newton solve to be well posed;
+(the Newton solve of ``docs/model.md`` 9.2 needs a density with connected support to be well posed;
 the background keeps it connected when the ice is broken into many floes, and takes a fraction
 ``background A_water / A_ice`` of the mass, 1e-3 by default).
 
@@ -14,15 +14,15 @@ the cell of ``i`` is the polygon of the power centres of the triangles around ``
 points (ten box sizes away) bound every cell; cells are clipped to the box at the end.
 
 Equal mass.  The weights solve the semi-discrete optimal-transport dual (Kitagawa, Merigot and
-Thibert 2019; ``physics.md`` 9.2): ``m_i(w) = integral_{Lag_i(w)} rho = nu_i`` with the damped
+Thibert 2019; ``docs/model.md`` 9.2): ``m_i(w) = integral_{Lag_i(w)} rho = nu_i`` with the damped
 Newton method of KMT (their Algorithm 1): the Jacobian is the weighted graph Laplacian
-``dm_i/dw_j = -L_ij / |x_i - x_j|`` (``L_ij`` the rho-weighted length of the common edge),
-``dm_i/dw_i = sum_j L_ij / |x_i - x_j|``, solved with a sparse LU (scipy ``spsolve``); the step
+``dm_i/dw_j = -L_ij / (2 |x_i - x_j|)`` (``L_ij`` the rho-weighted length of the common edge; the
+1/2 from the cost ``|x - y|^2``), ``dm_i/dw_i = sum_j L_ij / (2 |x_i - x_j|)``, solved with a sparse LU (scipy ``spsolve``); the step
 is halved until every cell keeps at least half the smaller of its initial and target masses and
 the mismatch norm has decreased by the factor ``1 - alpha/2``.
 
 Lloyd.  After each solve every seed moves to the rho-weighted centroid of its cell
-(``physics.md`` 9.3, step shrunk by 0.75 until every seed is in the box); the weights are warm
+(``docs/model.md`` 9.3, step shrunk by 0.75 until every seed is in the box); the weights are warm
 started.  The last diagram is solved to ``tol``.
 
 Exact integrals use shapely (GEOS): cells entirely inside or outside ``D`` are found with
