@@ -568,7 +568,7 @@ def suite_lammps(args, records):
     sizes = {"tiny": (10, 10), **ENGINE_SIZES}
     have = lammps_exe()[0] is not None
     if not have:
-        _log("LAMMPS peer not found (run ../shared/bench/lammps/setup.sh); timing seaice_jax alone")
+        _log("LAMMPS peer not found (install the LAMMPS BPM peer and set LAMMPS_PEER, see bench_engine.py); timing seaice_jax alone")
     out = {"found": have, "rows": []}
     for size in args.sizes:
         if size not in sizes:

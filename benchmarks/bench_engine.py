@@ -10,7 +10,11 @@ reported apart; one untimed call warms it; then ``--repeats`` timed calls of ``-
 real particle (fixed ones included, as LAMMPS counts its frozen atoms).  Device kind, dtype, JAX
 version and git commit go into the JSON record under ``benchmarks/results/``.
 
-The ``sheet`` suite builds the same workload as ``../shared/bench/lammps/in.sheet``: a hexagonal
+The ``sheet`` suite builds the same workload as ``in.sheet``, the LAMMPS input of the LAMMPS BPM
+peer (LAMMPS 22 Jul 2025, PyPI wheel ``lammps==2025.7.22.4.0``, BPM package; the input and its
+installer are a development set-up that is not part of this repository: ``LAMMPS_DIR`` below is
+where the script expects them, beside the checkout; without the installed peer, ``--lammps`` times
+seaice_jax alone): a hexagonal
 lattice of N = 2 nx ny particles (nearest-neighbour spacing 1 m), each a hexagonal Voronoi cell,
 bonded to its 6 neighbours, the first column clamped, a uniform body force and a linear drag
 (``relaxation_damping`` = LAMMPS ``fix viscous``), dt = 0.05 s, beams with the same axial, shear

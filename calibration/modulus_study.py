@@ -1,6 +1,6 @@
 """Issue 6, requirement 4: the effective modulus of the calibration specimen against E_b and
 beam_radius_ratio, compared with the uniform-strain (Voigt) estimate of
-shared/reference/physics.md section 7.
+docs/model.md section 7.
 
     .venv/bin/python calibration/modulus_study.py     # about 30 s on 2 CPU cores
 

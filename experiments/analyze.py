@@ -6,7 +6,7 @@ export through a gate, and velocity and stress profiles along transects.
         --along 70e3,240e3,70e3,0 --out results.png
 
 Writes a PNG (``--out``, default ``RUN_results.png``) and a JSON summary beside it.  Presets give
-the gate and transects of the idealized channel (physics.md 8.1: the straight channel is
+the gate and transects of the idealized channel (docs/model.md 8.1: the straight channel is
 50 <= x <= 90 km, 80 <= y <= 120 km, the ice moving towards -y) and of Kane Basin (``nares``).
 """
 

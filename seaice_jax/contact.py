@@ -1,7 +1,7 @@
 """Contact between unbonded and broken-bond pairs: Hopkins' elastic-viscous-plastic ridging law.
 
 West et al. (2022) section 3.3 and Table 1 (``k_np``, ``k_r``, ``mu_r``, ``zeta_r``);
-``physics.md`` sections 4 and 12.2-12.4.  The pieces:
+``docs/model.md`` sections 4 and 12.2-12.4.  The pieces:
 
 * broad phase (:mod:`seaice_jax.partition`) once per chunk in :func:`refresh`: the candidate
   pairs (bounding circles within the skin; with fracture on, intact bonded pairs too);
@@ -19,7 +19,7 @@ West et al. (2022) section 3.3 and Table 1 (``k_np``, ``k_r``, ``mu_r``, ``zeta_
   gets the empty overlap, exactly what the clip returns for it;
 * the normal law below, and a tangential spring capped by Coulomb friction.
 
-Normal force (``physics.md`` 4.2-4.3, 12.2; per pair, ``F >= 0`` pushes ``j`` along ``+n``).
+Normal force (``docs/model.md`` 4.2-4.3, 12.2; per pair, ``F >= 0`` pushes ``j`` along ``+n``).
 A Kelvin-Voigt element (spring ``k_e``, dashpot ``gamma``) in series with a hardening plastic slider
 (ridging), all in area form::
 
@@ -53,7 +53,7 @@ With ``zeta_r > 0`` the dashpot dissipates far more than that.
 
 Coefficients:
 
-* ``k_e = E_i h_i h_j / (h_i R_j + h_j R_i)`` [Pa] with ``R = sqrt(area / pi)`` (``physics.md``
+* ``k_e = E_i h_i h_j / (h_i R_j + h_j R_i)`` [Pa] with ``R = sqrt(area / pi)`` (``docs/model.md``
   12.2 option (b), Subzero.jl).  Chosen because it is symmetric and smooth in both particles (no
   ``min`` kink under ``jax.grad``), independent of the contact length (option (c) makes the spring
   ``k_e L_c`` constant, i.e. the area law degenerate), equal to DEMSI's option (a) for floes of equal
@@ -64,7 +64,7 @@ Coefficients:
   pair's normal mode ``k_e L_c`` (paper section 4: "multiplied by the critical damping").
 * ``k_r`` [N/m], ``k_np`` [Pa], ``mu_r``, ``zeta_r``: ``Params`` (Table 1).
 
-Tangential force (``physics.md`` 4.4, 12.4): a spring ``k_t = k_e L_c / (2 (1 + nu_i))`` [N/m]
+Tangential force (``docs/model.md`` 4.4, 12.4): a spring ``k_t = k_e L_c / (2 (1 + nu_i))`` [N/m]
 (``(G/E) k_e L_c``; not DEMSI's dimensionally inconsistent ``(G/L) h``) with dashpot
 ``2 zeta_r sqrt(k_t m_eff)`` on the relative velocity of the two bodies at the overlap centroid
 along ``t = perp(n)``; the spring displacement ``xi`` [m] is stored as a scalar along ``t``, so it
@@ -468,7 +468,7 @@ def pair_loads(config, ctx, u, theta, vel, omega, bond_intact, history: ContactH
     """Contact geometry and forces of the pairs in contact, and the advanced history.
 
     The narrow phase runs only on the **live** candidate pairs (no intact bond) whose bounding
-    circles overlap at this step (DESIGN.md "Measured hints"), compacted into the
+    circles overlap at this step (``docs/model.md`` 10.5), compacted into the
     ``history.narrow_capacity`` slots of the returned arrays; the others have no overlap, so their
     history is reset as for separated pairs.  More such pairs than slots sets ``FLAG_NARROW``.
 

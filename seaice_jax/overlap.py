@@ -10,10 +10,10 @@ lists, no compaction).  Green's theorem over those segments gives, with ``p' = p
     moment    M   = 1/6 sum (p' + q') cross(p', q')               [m^3]
     centroid  c   = o + M / A                                      [m]
 
-(DESIGN.md "Measured hints"; cost ~ V^2.  This implementation, with the robustness below, runs
+(``docs/model.md`` 10.5; cost ~ V^2.  This implementation, with the robustness below, runs
 about 2.8e5 pairs/s in float32 and 2e5 in float64 for 8-gons on the 2-core CPU, all outputs).
 
-Contact geometry from the same segments (``physics.md`` 4.3, 12.2, 12.3):
+Contact geometry from the same segments (``docs/model.md`` 4.3, 12.2, 12.3):
 
 * ``S_A = sum_{A parts} |e| n_out = -perp(sum_{A parts} (q - p))`` is the length-weighted outward
   normal of the part of A's boundary inside B.  It is exactly ``dA/dx_A``: translating A by
@@ -265,7 +265,7 @@ def _overlap_of_edges(a0, a1, b0, b1, s, ca=None, cb=None) -> Overlap:
     moment = jnp.sum(cr[:, None] * (pp + qq), axis=0) / 6.0
     centroid = o + safe.divide(moment, area)
 
-    # contact geometry: S_A = dA/dx_A, S_B = dA/dx_B (physics.md 12.2-12.3)
+    # contact geometry: S_A = dA/dx_A, S_B = dA/dx_B (docs/model.md 4.3, 12.3)
     dva = jnp.where(seg_a[:, None], qa - pa, 0.0)
     dvb = jnp.where(seg_b[:, None], qb - pb, 0.0)
     s_a = -perp(jnp.sum(dva, axis=0))

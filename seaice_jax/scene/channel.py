@@ -101,7 +101,7 @@ def channel_scene(
     scene, report, q, cl = build_scene_from_geometry(
         ice, n_particles, box=box, land=walls, seed=seed, lloyd_steps=lloyd_steps, boundary_depth=boundary_depth,
         cohesion_seed=cohesion_seed, targets=targets, progress=progress,
-        provenance={"scene": "channel", "geometry": "physics.md 8.1 (ARLEN canonical Nares channel)",
+        provenance={"scene": "channel", "geometry": "docs/model.md 8.1 (ARLEN canonical Nares channel)",
                     "scale": scale, "recommended_wind": "ramp(0, -22 m/s, 24 h)"})
     report["geometry"] = {"box_m": box, "ice_area_m2": float(ice.area)}
     if figure is not None:
