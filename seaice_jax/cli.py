@@ -17,6 +17,7 @@ from __future__ import annotations
 import argparse
 import json
 import shlex
+import math
 import sys
 import time
 from pathlib import Path
@@ -25,10 +26,13 @@ from pathlib import Path
 def _run_parser(sub):
     p = sub.add_parser("run", help="run a scene from a TOML configuration (default: the built-in sheet)",
                        description="Run a scene; frames stream to a netCDF file.")
-    p.add_argument("config", nargs="?", help="run configuration (TOML); default: the shipped default scene")
+    p.add_argument("config", nargs="?", help="run configuration (TOML), or a scene file (netCDF from `seaice-jax "
+                   "init`: run with fracture and contact under a wind ramp to --wind); default: the shipped default scene")
     p.add_argument("--out", help="output netCDF file (default: the config's run.out)")
     p.add_argument("--overwrite", action="store_true", help="replace an existing output file (default: refuse)")
     p.add_argument("--hours", type=float, help="simulated duration [h] (default: the config's run.hours)")
+    p.add_argument("--wind", type=_vector, metavar="U,V", help="wind [m/s] reached after a 24 h ramp from rest "
+                   "(replaces the config's [wind]; a scene file's default: 22,0)")
     p.add_argument("--dt", type=float, help="timestep [s] (default: --dt-fraction x the stable estimate)")
     p.add_argument("--dt-fraction", type=float, help="the automatic timestep as a fraction of the stable estimate "
                    "(default: the config's run.dt_fraction, else 0.5)")
@@ -46,6 +50,18 @@ def _run_parser(sub):
     return p
 
 
+def _vector(text: str) -> tuple[float, float]:
+    import argparse
+
+    try:
+        u, v = (float(c) for c in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected two numbers U,V in m/s, e.g. 22,0") from None
+    if not all(map(math.isfinite, (u, v))):
+        raise argparse.ArgumentTypeError(f"{text!r}: expected finite numbers")
+    return u, v
+
+
 def _cmd_run(args) -> int:
     import jax
 
@@ -54,7 +70,14 @@ def _cmd_run(args) -> int:
     from .rollout import run
 
     cfg_path = Path(args.config) if args.config else runconfig.default_config_path()
-    spec = runconfig.load(cfg_path)
+    if args.wind is not None and runconfig.is_netcdf(cfg_path):
+        spec = runconfig.from_dict(runconfig.scene_file_config(cfg_path, wind=args.wind), cfg_path)
+    else:
+        spec = runconfig.load(cfg_path)
+        if args.wind is not None:
+            from . import forcing as forcing_mod
+
+            spec.forcing = forcing_mod.Forcing(wind=forcing_mod.ramp(*args.wind, 24 * 3600.0), ocean=spec.forcing.ocean)
     precision = args.precision or spec.precision or "float64"
     if precision == "float64":
         jax.config.update("jax_enable_x64", True)  # the application (not the library) chooses

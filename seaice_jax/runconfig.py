@@ -106,6 +106,24 @@ def _number(value, where: str, positive: bool = False) -> float:
     return float(value)
 
 
+def _refuse_run_output(path: Path, where: str):
+    """A run's output holds the scene *and* frames; as ``scene.file`` only its reference geometry
+    would be used and the run would silently start again at t = 0: refuse it."""
+    if not is_netcdf(path):
+        return
+    import netCDF4
+
+    try:
+        with netCDF4.Dataset(path) as ds:
+            frames = len(ds.dimensions["time"]) if "time" in ds.dimensions else 0
+    except OSError:
+        return  # read_scene reports an unreadable file
+    if frames:
+        raise ConfigError(f"{where} = {str(path)!r}: is a run's output ({frames} frames), not a scene; a scene file "
+                          "would start again from the reference geometry at t = 0 -- give the scene it was made "
+                          "from, or continue the run with --resume CHECKPOINT")
+
+
 def _field(table: dict, where: str, base: Path, allow_ramp: bool):
     _check_keys(table, _FIELD_KEYS, where)
     kind = table.get("kind", "none")
@@ -130,17 +148,62 @@ def _field(table: dict, where: str, base: Path, allow_ramp: bool):
     return forcing_mod.from_netcdf(path, **names)
 
 
+def is_netcdf(path: str | Path) -> bool:
+    """True iff ``path`` is a file that starts with a netCDF (classic or HDF5-based) signature."""
+    path = Path(path)
+    if not path.is_file():
+        return False
+    with open(path, "rb") as f:
+        head = f.read(8)
+    return head.startswith(b"CDF") or head.startswith(b"\x89HDF")
+
+
+# what `seaice-jax run SCENE.nc` runs when no configuration is given: the paper's model (fracture and
+# contact) under the paper's storm, 0 -> 22 m/s over 24 h towards +x, for 6 h
+SCENE_FILE_WIND = (22.0, 0.0)
+SCENE_FILE_HOURS = 6.0
+
+
+def scene_file_config(path: str | Path, wind: tuple[float, float] | None = None, hours: float | None = None) -> dict:
+    """The configuration (as the parsed TOML dict) that runs the scene file ``path`` from the CLI:
+    fracture on, a wind ramp to ``wind`` [m/s] over 24 h (default :data:`SCENE_FILE_WIND`), ocean at
+    rest, ``hours`` [h] (default :data:`SCENE_FILE_HOURS`), output ``<scene>_run.nc``."""
+    path = Path(path).resolve()
+    u, v = wind if wind is not None else SCENE_FILE_WIND
+    return {"scene": {"file": str(path)},
+            "wind": {"kind": "ramp", "velocity": [float(u), float(v)], "ramp_hours": 24.0},
+            "physics": {"fracture": True},
+            "run": {"hours": float(hours if hours is not None else SCENE_FILE_HOURS),
+                    "out": f"{path.stem}_run.nc"}}
+
+
 def load(path: str | Path) -> RunSpec:
-    """Parse a run configuration file (see the module docstring).
+    """Parse a run configuration file (see the module docstring).  A scene file (netCDF, from
+    ``seaice-jax init``) is run with :func:`scene_file_config`.
 
     Raises:
       ConfigError: missing file, malformed TOML, unknown table or key, bad value.
     """
+    path = Path(path)
+    if path.is_dir():
+        raise ConfigError(f"configuration {str(path)!r}: is a directory, expected a TOML file or a scene file (.nc)")
+    if is_netcdf(path):
+        return from_dict(scene_file_config(path), path)
+    if path.is_file():
+        try:
+            path.read_text()
+        except UnicodeDecodeError:
+            raise ConfigError(f"configuration {str(path)!r}: neither TOML text nor a netCDF scene file") from None
+    return from_dict(read_toml(path), path)
+
+
+def from_dict(data: dict, path: str | Path) -> RunSpec:
+    """:func:`load` of an already parsed configuration ``data``; ``path`` names it in errors and is
+    the folder that relative input paths are resolved against."""
     from .io import read_scene
     from .scene import sheet
 
     path = Path(path)
-    data = read_toml(path)
     name = path.name
     _check_keys(data, _TABLES, name)
     base = path.parent
@@ -152,7 +215,9 @@ def load(path: str | Path) -> RunSpec:
     if ("builtin" in sc) == ("file" in sc):
         raise ConfigError(f"{name}:scene: give exactly one of 'builtin' and 'file'")
     if "file" in sc:
-        scene = read_scene((base / sc["file"]).resolve())
+        scene_path = (base / sc["file"]).resolve()
+        _refuse_run_output(scene_path, f"{name}:scene.file")
+        scene = read_scene(scene_path)
     else:
         if sc["builtin"] != "sheet":
             raise ConfigError(f"{name}:scene.builtin = {sc['builtin']!r}: the built-in scene is 'sheet'")

@@ -66,3 +66,36 @@ def test_dt_above_estimate_refused_then_forced(tmp_path, capsys):
     err = capsys.readouterr().err
     assert rc == 3 and "diverged at step" in err and str(out) in err
     assert sj.read_trajectory(out).n_frames >= 1
+
+
+def test_a_scene_file_runs_from_the_cli(tmp_path, capsys, monkeypatch):
+    """``seaice-jax run SCENE.nc`` runs an ``init``-ed scene (fracture and contact on, the wind given);
+    a run's output given as a scene is refused (it would silently restart from t = 0), and so is a
+    file that is neither TOML nor netCDF; an existing output is refused before any work."""
+    monkeypatch.chdir(tmp_path)
+    scene_file = tmp_path / "small.nc"
+    sj.io.write_scene(scene_file, sj.sheet(6, 4, spacing=1000.0, wall="east"))
+    summ = tmp_path / "s.json"
+    rc = main(["run", str(scene_file), "--hours", "0.25", "--wind", "15,5", "--quiet", "--summary-json", str(summ)])
+    err = capsys.readouterr().err
+    assert rc == 0, err
+    assert "fracture" in err and "contact" in err and "[15, 5]" in err.replace(".0", "")
+    assert (tmp_path / "small_run.nc").is_file()  # the default output name: <scene>_run.nc
+    assert json.loads(summ.read_text())["simulated_h"] == pytest.approx(0.25)
+    # the same command again: the output exists -> refused, naming it, before any work
+    rc = main(["run", str(scene_file), "--hours", "0.25", "--quiet"])
+    err = capsys.readouterr().err
+    assert rc == 2 and "small_run.nc" in err and "exists" in err and "scene:" not in err
+    # a run's output as [scene] file
+    cfg = _write(tmp_path, '[scene]\nfile = "small_run.nc"\n')
+    rc = main(["run", str(cfg), "--hours", "0.1", "--quiet"])
+    err = capsys.readouterr().err
+    assert rc == 2 and "is a run's output" in err and "--resume" in err
+    # neither TOML nor netCDF
+    junk = tmp_path / "junk.toml"
+    junk.write_bytes(bytes(range(256)))
+    rc = main(["run", str(junk), "--quiet"])
+    assert rc == 2 and "neither TOML text nor a netCDF scene file" in capsys.readouterr().err
+    # a directory
+    rc = main(["run", str(tmp_path), "--quiet"])
+    assert rc == 2 and "is a directory" in capsys.readouterr().err

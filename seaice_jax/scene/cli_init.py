@@ -201,6 +201,10 @@ def _init(args) -> int:
               f"{t:.1f} s", file=sys.stderr)
         if args.figure:
             print(f"wrote {args.figure}", file=sys.stderr)
+        import shlex
+
+        print(f"run it (fracture + contact, wind ramp to 22 m/s along +x over 24 h, 6 h): "
+              f"seaice-jax run {shlex.quote(str(out))} [--hours H] [--wind U,V]", file=sys.stderr)
     return 0
 
 
