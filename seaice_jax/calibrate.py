@@ -1412,7 +1412,9 @@ def load_config(path) -> CalibrationConfig:
     _check(ver, _VERIFY_KEYS, f"{name}:verify")
     out = dict(data.get("output", {}))
     _check(out, _OUTPUT_KEYS, f"{name}:output")
-    out = {k: str((base / v).resolve()) if not Path(v).is_absolute() else v for k, v in out.items()}
+    # output names are relative to the current directory, not to the config's folder: running a
+    # configuration shipped in the repository never rewrites the committed results beside it
+    out = {k: str(Path(v).resolve()) for k, v in out.items()}
     return CalibrationConfig(specimen=spec, targets=targets, fit=fit_opts, start=start, verify=ver, output=out,
                              source=str(path))
 
@@ -1540,8 +1542,10 @@ def add_calibrate_parser(subparsers):
         description="Fit Params of a uniaxial specimen to target modulus / Poisson ratio / strengths "
                     "(calibration/README.md); writes the fitted Params as a run configuration.")
     p.add_argument("config", help="calibration configuration (TOML), e.g. calibration/geophysical.toml")
-    p.add_argument("--out", help="fitted parameters (TOML run configuration); default: the config's output.params")
-    p.add_argument("--report", help="JSON report (default: the config's output.report, else OUT with .json)")
+    p.add_argument("--out", help="fitted parameters (TOML run configuration); default: the config's output.params "
+                   "(relative to the current directory), else CONFIG-STEM_fitted.toml in the current directory")
+    p.add_argument("--report", help="JSON report (default: OUT with .json when --out is given, else the config's "
+                   "output.report, else OUT with .json)")
     p.add_argument("--verify", dest="verify", action="store_true", default=None,
                    help="run the full fracture verification (default: the config's verify.enabled)")
     p.add_argument("--no-verify", dest="verify", action="store_false", help="skip the verification runs")
@@ -1573,9 +1577,14 @@ def calibrate_command(args) -> int:
     except ConfigError as e:
         print(f"seaice-jax calibrate: error: {e}", file=sys.stderr)
         return 2
-    out = getattr(args, "out", None) or cc.output.get("params") or str(Path(args.config).with_name(
-        Path(args.config).stem + "_fitted.toml"))
-    report_path = getattr(args, "report", None) or cc.output.get("report") or str(Path(out).with_suffix(".json"))
+    asked = getattr(args, "out", None)
+    out = asked or cc.output.get("params") or str(Path.cwd() / (Path(args.config).stem + "_fitted.toml"))
+    if asked:  # the report and figure go with the output that was asked for, not to the config's names
+        report_path = getattr(args, "report", None) or str(Path(out).with_suffix(".json"))
+        figure_path = str(Path(out).with_suffix(".png")) if cc.output.get("figure") else None
+    else:
+        report_path = getattr(args, "report", None) or cc.output.get("report") or str(Path(out).with_suffix(".json"))
+        figure_path = cc.output.get("figure")
     opts = cc.fit
     if getattr(args, "max_iterations", None):
         opts = dataclasses.replace(opts, max_iterations=int(args.max_iterations))
@@ -1628,7 +1637,7 @@ def calibrate_command(args) -> int:
             say(msg + f" [{r['wall_s']:.1f} s]")
         report["verification"] = _jsonable({k: {kk: vv for kk, vv in v.items() if not kk.startswith("final_")}
                                             for k, v in verification.items()})
-        fig = cc.output.get("figure")
+        fig = figure_path
         if fig:
             stress_strain_figure(verification, fig, targets=cc.targets, specimen=spec,
                                  title=f"{Path(args.config).name}: fitted {', '.join(res.names)}")

@@ -264,7 +264,8 @@ def test_fitted_toml_is_a_run_configuration(small, fitted, tmp_path):
     assert "not determined: sigma_Nc" in text and "tension: decided by the tension_cutoff branch" in text
 
 
-def test_calibrate_command(tmp_path, capsys):
+def test_calibrate_command(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # [output] names are relative to the current directory
     cfg = tmp_path / "small.toml"
     (tmp_path / "targets.toml").write_text(
         "[targets]\nmodulus = 5.0e8\ntensile_strength = 2.5e4\n[sources]\nmodulus = 'test'\n")
@@ -290,6 +291,15 @@ def test_calibrate_command(tmp_path, capsys):
     args = parser.parse_args(["calibrate", str(cfg), "--no-verify", "--quiet"])
     assert args.func(args) == 3
     assert "cannot be reached" in capsys.readouterr().err
+    # --out: the report follows it; the config's output files elsewhere are not touched
+    (tmp_path / "targets.toml").write_text(
+        "[targets]\nmodulus = 5.0e8\ntensile_strength = 2.5e4\n[sources]\nmodulus = 'test'\n")
+    cfg.write_text(cfg.read_text().replace('["E_b", "beam_radius_ratio"]', '["E_b", "cohesion_scale"]'))
+    before = (tmp_path / "fitted.json").read_bytes()
+    args = parser.parse_args(["calibrate", str(cfg), "--no-verify", "--quiet", "--out", str(tmp_path / "mine.toml")])
+    assert args.func(args) == 0
+    assert (tmp_path / "mine.toml").is_file() and (tmp_path / "mine.json").is_file()
+    assert (tmp_path / "fitted.json").read_bytes() == before
 
 
 # ----------------------------------------------------------------------------- full run

@@ -230,7 +230,11 @@ def main(argv=None):
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true", help="smaller specimen (for a smoke run)")
     ap.add_argument("--no-plots", action="store_true")
+    ap.add_argument("--out-dir", default="specimen_out", help="folder for the figures and results JSON (default: "
+                    "./specimen_out; experiments/specimen regenerates the committed ones)")
     a = ap.parse_args(argv)
+    out_dir = Path(a.out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
     nx, ny = (12, 6) if a.quick else (24, 12)
     params = sj.Params()
     scene, left, right, W, H = build_specimen(nx, ny)
@@ -257,8 +261,8 @@ def main(argv=None):
             print(json.dumps(res), file=sys.stderr)
             results["runs"].append(res)
             if not a.no_plots:
-                plot_case(scene, traj, stress, strain, res, HERE / f"{tag}_{mode}.png")
-    (HERE / ("results_quick.json" if a.quick else "results.json")).write_text(json.dumps(results, indent=2))
+                plot_case(scene, traj, stress, strain, res, out_dir / f"{tag}_{mode}.png")
+    (out_dir / ("results_quick.json" if a.quick else "results.json")).write_text(json.dumps(results, indent=2))
     return results
 
 
