@@ -159,7 +159,12 @@ def _cmd_plot(args) -> int:
     from .io import read_trajectory
     from .plots import frame_figure
 
+    from .errors import ConfigError
+
     traj = read_trajectory(args.output)
+    if not -traj.n_frames <= args.frame < traj.n_frames:
+        raise ConfigError(f"--frame = {args.frame}: {args.output} has {traj.n_frames} frames "
+                          f"(0 to {traj.n_frames - 1}, or -1 for the last)")
     out = args.out or str(Path(args.output).with_suffix(".png"))
     frame_figure(traj, args.frame, out)
     print(f"wrote {out}", file=sys.stderr)

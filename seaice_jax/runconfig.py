@@ -98,6 +98,41 @@ def _check_keys(table: dict, allowed: set, where: str):
             raise ConfigError(f"{where}.{k}: unknown key; allowed: {', '.join(sorted(allowed))}")
 
 
+_TYPE_NAMES = {bool: "true or false", int: "an integer", float: "a number", str: "a string"}
+
+
+def _typed(value, expected: type, where: str):
+    """``value`` if it has the TOML type ``expected`` (bool, int, float -- an integer is a number too --
+    or str), else a one-line ConfigError: ``fracture = "no"`` is not silently true."""
+    ok = (isinstance(value, bool) if expected is bool else
+          isinstance(value, int) and not isinstance(value, bool) if expected is int else
+          isinstance(value, (int, float)) and not isinstance(value, bool) if expected is float else
+          isinstance(value, expected))
+    if not ok:
+        raise ConfigError(f"{where} = {value!r}: expected {_TYPE_NAMES.get(expected, expected.__name__)}")
+    return float(value) if expected is float else value
+
+
+def _check_types(table: dict, types: dict, where: str):
+    for k, v in table.items():
+        if k in types:
+            _typed(v, types[k], f"{where}.{k}")
+
+
+def _defaults_types(fn_or_cls) -> dict:
+    """Name -> type of the default value, for the parameters / fields with a bool, int, float or str default."""
+    import inspect
+
+    if dataclasses.is_dataclass(fn_or_cls):
+        items = [(f.name, f.default) for f in dataclasses.fields(fn_or_cls)]
+    else:
+        items = [(n, p.default) for n, p in inspect.signature(fn_or_cls).parameters.items()]
+    return {n: type(d) for n, d in items if type(d) in (bool, int, float, str)}
+
+
+_RUN_TYPES = {"force": bool, "frames_per_chunk": int, "precision": str, "integrator": str, "out": str}
+
+
 def _number(value, where: str, positive: bool = False) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise ConfigError(f"{where} = {value!r}: expected a number")
@@ -223,6 +258,7 @@ def from_dict(data: dict, path: str | Path) -> RunSpec:
             raise ConfigError(f"{name}:scene.builtin = {sc['builtin']!r}: the built-in scene is 'sheet'")
         opts = sc.get("sheet", {})
         _check_keys(opts, _SHEET_KEYS, f"{name}:scene.sheet")
+        _check_types(opts, _defaults_types(sheet), f"{name}:scene.sheet")
         scene = sheet(**opts)
 
     params = Params.from_dict(data.get("params", {}), where=f"{name}:params")
@@ -230,9 +266,11 @@ def from_dict(data: dict, path: str | Path) -> RunSpec:
     ocean = _field(data.get("ocean", {}), f"{name}:ocean", base, allow_ramp=False)
     physics = data.get("physics", {})
     _check_keys(physics, _PHYSICS_KEYS, f"{name}:physics")
+    _check_types(physics, _defaults_types(Config), f"{name}:physics")
 
     run = data.get("run", {})
     _check_keys(run, _RUN_KEYS, f"{name}:run")
+    _check_types(run, _RUN_TYPES, f"{name}:run")
     hours = _number(run.get("hours", 6.0), f"{name}:run.hours", positive=True)
     dt = run.get("dt", "auto")
     dt = None if dt == "auto" else _number(dt, f"{name}:run.dt", positive=True)

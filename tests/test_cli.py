@@ -41,6 +41,12 @@ def _write(tmp_path, text):
         ('[scene]\nfile = "missing.nc"\n', "does not exist"),
         ('[scene]\nbuiltin = "sheet"\n[scene.sheet]\nnx = 4\nwall = "up"\n', "sheet.wall = 'up'"),
         ('[scene\n', "malformed TOML"),
+        # a string where TOML has a boolean or a number is an error, not silently true
+        ('[scene]\nbuiltin = "sheet"\n[physics]\nfracture = "no"\n', 'physics.fracture = \'no\': expected true or false'),
+        ('[scene]\nbuiltin = "sheet"\n[physics]\nmax_speed = "fast"\n', "physics.max_speed = 'fast': expected a number"),
+        ('[scene]\nbuiltin = "sheet"\n[run]\nforce = "no"\n', "run.force = 'no': expected true or false"),
+        ('[scene]\nbuiltin = "sheet"\n[scene.sheet]\nnx = "5"\n', "sheet.nx = '5': expected an integer"),
+        ('[scene]\nbuiltin = "sheet"\n[run]\nframes_per_chunk = 2.5\n', "run.frames_per_chunk = 2.5: expected an integer"),
     ],
 )
 def test_bad_configs_name_the_field(tmp_path, capsys, text, needle):
@@ -99,3 +105,12 @@ def test_a_scene_file_runs_from_the_cli(tmp_path, capsys, monkeypatch):
     # a directory
     rc = main(["run", str(tmp_path), "--quiet"])
     assert rc == 2 and "is a directory" in capsys.readouterr().err
+
+
+def test_plot_frame_out_of_range_is_one_line(tmp_path, capsys):
+    out = tmp_path / "r.nc"
+    sj.run(sj.sheet(4, 3), sj.Params(), sj.Forcing(wind=sj.forcing.constant(10.0, 0.0)), duration=600.0,
+           output_interval=300.0, out=out, progress=False)
+    rc = main(["plot", str(out), "--frame", "999"])
+    err = capsys.readouterr().err
+    assert rc == 2 and "--frame = 999" in err and "3 frames" in err and "Traceback" not in err
