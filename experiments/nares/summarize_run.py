@@ -6,6 +6,8 @@ intact bonds among the free particles, single particles included) and the mean a
         --out experiments/nares/nares_run_summary.json
 
 Frames that two parts share (a part starts with the frame its predecessor ended on) are counted once.
+``--merge`` keeps the frames already in ``--out`` (parts summarised in an earlier session, whose
+netCDF files are gone) and adds the new parts' frames.
 """
 from __future__ import annotations
 
@@ -20,10 +22,14 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("parts", nargs="+", help="the run's netCDF outputs, in order")
     ap.add_argument("--out", default=str(Path(__file__).with_name("nares_run_summary.json")))
+    ap.add_argument("--merge", action="store_true", help="keep the frames already in --out")
     args = ap.parse_args(argv)
     from seaice_jax.io import read_trajectory
 
     rows, seen = [], set()
+    if args.merge and Path(args.out).is_file():
+        rows = json.loads(Path(args.out).read_text())["frames"]
+        seen = {round(r["time_h"] * 3600.0, 3) for r in rows}
     for path in args.parts:
         tr = read_trajectory(path)
         free = np.asarray(tr.scene.active, bool) & ~np.asarray(tr.scene.fixed, bool)
