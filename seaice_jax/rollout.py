@@ -331,6 +331,13 @@ def run(
         raise ConfigError(f"dt_fraction = {dt_fraction!r}: must be in (0, 1] (a fraction of the stable estimate)")
     if out is not None:
         io.check_output_path(out, overwrite)
+    if state is not None:
+        _check_state_shapes(scene, state)
+    show = progress if progress is not None else (sys.stderr.isatty() or out is not None)
+
+    def stage(msg):  # one line per setup stage, with its wall time
+        if show:
+            print(f"  {msg}", file=sys.stderr, flush=True)
 
     t_est0 = _time.perf_counter()
     est = stable_timestep(scene, params, forcing, config)
@@ -350,10 +357,16 @@ def run(
     dt, n_frames, config = frame_schedule(config, duration, dt_fraction * est.dt_max if dt is None else dt,
                                           output_interval, exact_dt=dt is not None)
     spf, fpc = config.steps_per_frame, config.frames_per_chunk
+    stage(f"timestep: dt = {dt:.4g} s (stable estimate {est.dt_max:.4g} s, {est.limited_by}); {n_frames} frames "
+          f"of {spf} steps [{t_est:.1f} s]")
     if config.contact:
         from . import contact
 
+        t_size0 = _time.perf_counter()
         config = contact.sized_config(config, scene)
+        stage(f"contact buffers: {config.contact_capacity} pairs, {config.contact_narrow_capacity} narrow-phase, "
+              f"{config.contact_clip_capacity} clip and {config.contact_wide_capacity} full-clip slots, skin "
+              f"{config.contact_skin:.4g} m [{_time.perf_counter() - t_size0:.1f} s]")
     dtype = config.dtype
 
     scene_np = scene.to_numpy()
@@ -372,6 +385,7 @@ def run(
         state = jax.jit(make_prime(config))(state, d_params, d_scene, d_forcing, d_dt)
     jax.block_until_ready(state)
     compile_s = _time.perf_counter() - t_c0
+    stage(f"compiled the chunk ({fpc} frames x {spf} steps) [{compile_s:.1f} s]")
 
     params_dict = params.to_dict()
     config_dict = json_dict(config)
@@ -386,7 +400,6 @@ def run(
         writer.append(first)
     last = first
 
-    show = progress if progress is not None else (sys.stderr.isatty() or out is not None)
     bar = _progress(show, float(state.time) + n_frames * spf * dt, scene.n_active, t_start=float(state.time))
     n_chunks = n_frames // fpc
     n_active = scene.n_active
@@ -499,6 +512,15 @@ def _contact_overflowed(state) -> bool:
 
 def json_dict(config: Config) -> dict:
     return dataclasses.asdict(config)
+
+
+def _check_state_shapes(scene: Scene, state: State):
+    """A ``state`` of another scene is a one-line error, not a broadcasting traceback inside jit."""
+    n, b = scene.n_particles, scene.n_bonds
+    got_n, got_b = int(np.shape(state.u)[0]), int(np.shape(state.bond_intact)[0])
+    if (got_n, got_b) != (n, b):
+        raise ConfigError(f"state: {got_n} particle and {got_b} bond slots, but the scene has {n} and {b}; "
+                          "a state belongs to the scene it was made from")
 
 
 def _check_forcing_shapes(scene: Scene, forcing: Forcing):

@@ -1,5 +1,6 @@
 """netCDF output: CF attributes, streaming, read-back, restart; gridded forcing from netCDF."""
 
+import jax.numpy as jnp
 import netCDF4
 import numpy as np
 import pytest
@@ -141,3 +142,13 @@ def test_an_existing_output_is_never_lost(small, tmp_path):
     assert [p.name for p in tmp_path.iterdir()] == ["run.nc"]  # no temporary file left behind
     with pytest.raises(ConfigError, match="is a directory"):
         sj.run(scene, sj.Params(), forcing, duration=600.0, out=tmp_path, progress=False)
+
+
+def test_a_state_from_another_scene_is_one_line(small):
+    scene, forcing = small
+    from seaice_jax.state import initial_state
+
+    st = initial_state(sj.sheet(nx=4, ny=3, spacing=1000.0), jnp.float64)  # 12 particles, not 15
+    with pytest.raises(ConfigError) as e:
+        sj.run(scene, sj.Params(), forcing, duration=600.0, state=st, progress=False)
+    assert "particle and" in str(e.value) and "the scene has" in str(e.value)
