@@ -418,6 +418,27 @@ def test_run_grows_buffers_and_redoes_the_chunk(capfd):
     np.testing.assert_array_equal(grown.bond_intact, ok.bond_intact)
 
 
+def test_run_grows_the_full_clip_buffer(capfd, monkeypatch):
+    """With the slab clip listing one edge per polygon, every touching pair of squares (three slab
+    edges each) takes the full clip: a one-slot full-clip buffer overflows, grows, the chunk is redone,
+    and the run equals one made with the slab clip (the same overlaps to round-off)."""
+    polys = [square(0, 0), square(A + 30.0, 0), square(2 * A + 60.0, 0), square(0, A + 30.0)]
+    scene = sj.scene_from_polygons(polys, fixed=[False, False, True, False], bonds="none")
+    forcing = sj.Forcing(wind=sj.forcing.constant(20.0, 0.0))
+    params = sj.Params()
+    base = sj.Config.for_scene(scene, forcing).replace(frames_per_chunk=2)
+    kw = dict(duration=1200.0, dt=0.3, output_interval=100.0)
+    ok = sj.run(scene, params, forcing, config=base, **kw)
+    monkeypatch.setattr(contact, "SLAB_EDGES", 1)
+    grown = sj.run(scene, params, forcing, config=base.replace(contact_wide_capacity=1), **kw)
+    err = capfd.readouterr().err
+    assert "full-clip capacity" in err and "overflowed" in err
+    h = grown.final_state.extra["contact"]
+    assert h.wide_capacity > 1 and int(h.n_wide) > 1
+    np.testing.assert_allclose(grown.positions, ok.positions, rtol=0, atol=1e-9)
+    np.testing.assert_array_equal(grown.bond_intact, ok.bond_intact)
+
+
 @pytest.mark.slow
 def test_fracturing_run_that_grows_its_buffers_equals_one_sized_large():
     """A bonded sheet that breaks under a storm: a run started with one-slot narrow-phase and clip
@@ -431,7 +452,8 @@ def test_fracturing_run_that_grows_its_buffers_equals_one_sized_large():
     big = contact.sized_config(base, sheet)
     big = big.replace(contact_narrow_capacity=big.contact_capacity, contact_clip_capacity=big.contact_capacity)
     ref = sj.run(sheet, params, forcing, config=big, **kw)
-    small = sj.run(sheet, params, forcing, config=base.replace(contact_narrow_capacity=1, contact_clip_capacity=1), **kw)
+    small = sj.run(sheet, params, forcing, config=base.replace(contact_narrow_capacity=1, contact_clip_capacity=1,
+                                                               contact_wide_capacity=1), **kw)
     broken = int(np.sum(np.asarray(sheet.bond_active) & ~ref.bond_intact[-1]))
     h = small.final_state.extra["contact"]
     print(f"\n{broken} bonds broken; narrow {h.narrow_capacity}, clip {h.clip_capacity} slots after growth")
