@@ -396,15 +396,20 @@ def test_broken_bond_does_not_jump(precision):
 
 # ----------------------------------------------------------------------------- host driver
 @pytest.mark.slow
-def test_run_grows_buffers_and_redoes_the_chunk(capfd):
-    """Capacities and skin that are too small are grown by ``run`` (the user is told on stderr);
-    the result equals a run that had enough room from the start."""
+def _pushed_squares():
+    """Four unbonded squares (one fixed) pushed together by a 20 m/s wind, 2-frame chunks:
+    ``(scene, params, forcing, base config, run kwargs)`` for the buffer-growth tests."""
     polys = [square(0, 0), square(A + 30.0, 0), square(2 * A + 60.0, 0), square(0, A + 30.0)]
     scene = sj.scene_from_polygons(polys, fixed=[False, False, True, False], bonds="none")
     forcing = sj.Forcing(wind=sj.forcing.constant(20.0, 0.0))
-    params = sj.Params()
     base = sj.Config.for_scene(scene, forcing).replace(frames_per_chunk=2)
-    kw = dict(duration=1200.0, dt=0.3, output_interval=100.0)
+    return scene, sj.Params(), forcing, base, dict(duration=1200.0, dt=0.3, output_interval=100.0)
+
+
+def test_run_grows_buffers_and_redoes_the_chunk(capfd):
+    """Capacities and skin that are too small are grown by ``run`` (the user is told on stderr);
+    the result equals a run that had enough room from the start."""
+    scene, params, forcing, base, kw = _pushed_squares()
     ok = sj.run(scene, params, forcing, config=base, **kw)
     tiny = base.replace(contact_capacity=1, contact_scan_capacity=2, contact_narrow_capacity=1,
                         contact_clip_capacity=1, contact_skin=1.0)
@@ -422,12 +427,7 @@ def test_run_grows_the_full_clip_buffer(capfd, monkeypatch):
     """With the slab clip listing one edge per polygon, every touching pair of squares (three slab
     edges each) takes the full clip: a one-slot full-clip buffer overflows, grows, the chunk is redone,
     and the run equals one made with the slab clip (the same overlaps to round-off)."""
-    polys = [square(0, 0), square(A + 30.0, 0), square(2 * A + 60.0, 0), square(0, A + 30.0)]
-    scene = sj.scene_from_polygons(polys, fixed=[False, False, True, False], bonds="none")
-    forcing = sj.Forcing(wind=sj.forcing.constant(20.0, 0.0))
-    params = sj.Params()
-    base = sj.Config.for_scene(scene, forcing).replace(frames_per_chunk=2)
-    kw = dict(duration=1200.0, dt=0.3, output_interval=100.0)
+    scene, params, forcing, base, kw = _pushed_squares()
     ok = sj.run(scene, params, forcing, config=base, **kw)
     monkeypatch.setattr(contact, "SLAB_EDGES", 1)
     grown = sj.run(scene, params, forcing, config=base.replace(contact_wide_capacity=1), **kw)
