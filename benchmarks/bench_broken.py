@@ -19,7 +19,7 @@ Workloads (float64 unless ``--dtype float32``):
   - ``intact``: the bonded sheet, ``Config.for_scene`` (beams, wind, ocean and spin drag; no contact);
   - ``broken``: the same polygons without bonds (``bonds="none"``; contact on, bonds off), spun
     up first for ``--spinup-steps`` steps at the timed dt (the same compiled chunk, repeated, with
-    ``rollout.run``'s grow-and-redo on a contact overflow) so that the floes are pressed together
+    ``driver.run``'s grow-and-redo on a contact overflow) so that the floes are pressed together
     against the wall and each other when the timing starts, not touching at zero overlap.
 * ``channel`` / ``nares`` -- the paper's scenes (``experiments/<name>/config.toml``: bonds,
   non-local fracture, contact, wind ramp, ocean at rest):
@@ -136,7 +136,7 @@ def _compile(cfg, st, p, sc, f, dt):
 
 def _chunk_with_growth(cfg, compiled, st, p, sc, f, dt):
     """One chunk from ``st``; on a contact overflow grow the buffers, resize the start state's
-    history, recompile and redo the chunk (``rollout.run``'s pattern).
+    history, recompile and redo the chunk (``driver.run``'s pattern).
 
     Returns ``(cfg, compiled, start, out, frames, grows, compile_s)`` with ``start`` the (resized)
     start state that ``compiled`` takes."""
@@ -178,7 +178,8 @@ def _terms(cfg, sc, p, f, st, frames, d_dt, scene, params, steps, rebuild_steps,
     from seaice_jax import bonds, contact, fracture, io, overlap
     from seaice_jax import forcing as forcing_mod
     from seaice_jax.geometry import rotate
-    from seaice_jax.rollout import add_floe_ids, json_dict
+    from seaice_jax.driver import json_dict
+    from seaice_jax.trajectory import add_floe_ids
     from seaice_jax.step import loads as step_loads
     from seaice_jax.step import make_context
 

@@ -15,23 +15,25 @@ A minute's tour::
     traj.times, traj.positions, traj.angles, traj.velocities, traj.spins, traj.bond_intact
 """
 
-__version__ = "0.1.0"
+from ._version import __version__
 
 from . import calibrate, diagnostics, forcing, fracture
 from .config import Config
-from .errors import (CapacityError, ConfigError, DivergenceError, SceneError, SeaIceError,
+from .errors import (CapacityError, ConfigError, DivergenceError, RunInterrupted, SceneError, SeaIceError,
                      TimestepError)
 from .forcing import Field, Forcing
 from .io import read_scene, read_state, read_trajectory, write_scene
 from .params import Params
-from .rollout import Trajectory, make_chunk, run, simulate
+from .driver import restart, resume, run, run_ensemble
+from .rollout import make_chunk, simulate
 from .scene import scene_from_polygons, sheet
 from .state import Scene, State, initial_state
 from .timestep import TimestepEstimate, stable_timestep
+from .trajectory import Trajectory
 
 __all__ = [
     "Config", "Params", "Scene", "State", "Forcing", "Field", "Trajectory", "TimestepEstimate",
-    "forcing", "fracture", "diagnostics", "calibrate", "scene_from_polygons", "sheet", "initial_state", "run", "simulate", "make_chunk",
+    "forcing", "fracture", "diagnostics", "calibrate", "scene_from_polygons", "sheet", "initial_state", "run", "run_ensemble", "resume", "restart", "simulate", "make_chunk",
     "stable_timestep", "read_scene", "read_state", "read_trajectory", "write_scene",
-    "SeaIceError", "ConfigError", "SceneError", "TimestepError", "CapacityError", "DivergenceError",
+    "SeaIceError", "ConfigError", "SceneError", "TimestepError", "CapacityError", "DivergenceError", "RunInterrupted",
 ]

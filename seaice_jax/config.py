@@ -17,6 +17,8 @@ import json
 import jax
 import jax.numpy as jnp
 import numpy as np
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
 
 from .errors import ConfigError
 
@@ -47,8 +49,9 @@ class Config:
       frames_per_chunk: frames per compiled chunk (middle scan length); the host checks for
         divergence and streams output once per chunk.
       max_speed: a particle faster than this [m/s] marks the run as diverged.
-      checkpoint: wrap each step in ``jax.checkpoint`` (memory of reverse mode grows with frames,
-        not steps).
+      checkpoint: wrap each frame and each step in ``jax.checkpoint``: reverse mode keeps one state
+        per frame, and replays one frame at a time keeping one state per step, so its memory
+        grows with ``frames + steps_per_frame`` states instead of with every step's intermediates.
       relaxation_damping: numerical mass-proportional damping rate gamma [1/s] (force
         ``-gamma m v``, moment ``-gamma I omega``) for quasi-static loading and dynamic relaxation
         to equilibrium; not a physical term (0: not traced).  Static solutions do not depend on it.
@@ -144,7 +147,7 @@ class Config:
         * ``ocean_drag`` and ``spin_drag`` are on unless the scene has no free particle;
         * ``external_loads`` / ``boundary_motion`` iff the forcing carries them;
         * ``contact`` iff unbonded pairs can meet: fracture is on, or the bond graph of the real
-          particles has more than one connected component (``contact.scene_needs_contact``);
+          particles has more than one connected component (:func:`scene_needs_contact`);
         * ``precision`` defaults to float64 if x64 is enabled, else float32.
         """
         has_free = bool(np.any(np.asarray(scene.active) & ~np.asarray(scene.fixed)))
@@ -156,7 +159,7 @@ class Config:
             spin_drag=has_free,
             external_loads=forcing is not None and forcing.has_external_loads,
             boundary_motion=forcing is not None and forcing.boundary_velocity is not None,
-            contact=has_free and _scene_needs_contact(scene, fracture),
+            contact=has_free and scene_needs_contact(scene, fracture),
             precision="float64" if _x64_enabled() else "float32",
         )
         auto.update(overrides)
@@ -190,12 +193,23 @@ class Config:
         return json.dumps(dataclasses.asdict(self), sort_keys=True)
 
 
-def _scene_needs_contact(scene, fracture: bool) -> bool:
-    try:
-        from . import contact
-    except ImportError:  # contact term not available
+def scene_needs_contact(scene, fracture: bool) -> bool:
+    """True iff unbonded pairs can meet: ``fracture`` is on, or the bond graph of the real
+    particles (fixed ones included) has more than one connected component (host)."""
+    if fracture:
+        return True
+    active = np.asarray(scene.active, bool)
+    idx = np.flatnonzero(active)
+    if len(idx) < 2:
         return False
-    return bool(contact.scene_needs_contact(scene, fracture))
+    remap = -np.ones(len(active), np.int64)
+    remap[idx] = np.arange(len(idx))
+    ba = np.asarray(scene.bond_active, bool)
+    bi, bj = remap[np.asarray(scene.bond_i)[ba]], remap[np.asarray(scene.bond_j)[ba]]
+    ok = (bi >= 0) & (bj >= 0)
+    g = coo_matrix((np.ones(int(ok.sum())), (bi[ok], bj[ok])), shape=(len(idx), len(idx)))
+    n_comp, _ = connected_components(g, directed=False)
+    return n_comp > 1
 
 
 def _x64_enabled() -> bool:

@@ -112,8 +112,10 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import partition, safe
+from .config import scene_needs_contact  # noqa: F401  (re-exported: the contact term's own question)
 from .errors import CapacityError, ConfigError
 from .geometry import cross2, perp, rotate
+from .integrator import critical_h
 from .overlap import SLAB_EDGES, pairwise_overlap, separated_on_axis, slab_overlap, slab_test
 
 # the broad phase compiled once per shape (called eagerly on the host, inlined under a trace)
@@ -208,28 +210,6 @@ jax.tree_util.register_dataclass(ContactHistory, data_fields=_DATA, meta_fields=
 
 
 # ----------------------------------------------------------------------------- host helpers
-def scene_needs_contact(scene, fracture: bool) -> bool:
-    """True iff unbonded pairs can meet: ``fracture`` is on, or the bond graph of the real
-    particles (fixed ones included) has more than one connected component (host)."""
-    if fracture:
-        return True
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import connected_components
-
-    active = np.asarray(scene.active, bool)
-    idx = np.flatnonzero(active)
-    if len(idx) < 2:
-        return False
-    remap = -np.ones(len(active), np.int64)
-    remap[idx] = np.arange(len(idx))
-    ba = np.asarray(scene.bond_active, bool)
-    bi, bj = remap[np.asarray(scene.bond_i)[ba]], remap[np.asarray(scene.bond_j)[ba]]
-    ok = (bi >= 0) & (bj >= 0)
-    g = coo_matrix((np.ones(int(ok.sum())), (bi[ok], bj[ok])), shape=(len(idx), len(idx)))
-    n_comp, _ = connected_components(g, directed=False)
-    return n_comp > 1
-
-
 def _concrete(x):
     """numpy copy of ``x``, or None if it is a tracer (scene passed as a jit argument)."""
     try:
@@ -377,6 +357,32 @@ def init_history(config, scene, dtype) -> ContactHistory:
     return h.replace(pair_i=pl.i, pair_j=pl.j, pair_bond=pl.bond, valid=pl.valid,
                      was_intact=pl.valid & (pl.bond >= 0), flags=pl.flags, n_pairs=pl.n_pairs, n_scan=pl.n_scan,
                      d_ref=d_ref, reach=reach)
+
+
+def restored_history(config, scene, dtype, entries: dict, skin) -> ContactHistory:
+    """Host: the contact history of a restart frame (``io.read_restart``): the stored pairs with
+    their history in the first slots of ``config``'s capacities, the skin of that frame.  The next
+    :func:`refresh` (the first thing a chunk does) rebuilds the candidate list around them, exactly
+    as it would have in the run that wrote the frame: it keeps the history of a persisting pair by
+    ``(i, j)``, and every other pair starts fresh, as these stored entries are the only ones whose
+    history is not a fresh pair's (``io.contact_entries``)."""
+    h = init_history(config, scene, dtype)
+    k, cap = len(entries["pair_i"]), h.capacity
+    if k > cap:
+        raise CapacityError(f"restart: {k} contact pairs with history, but config.contact_capacity = {cap}")
+
+    def put(a, values):
+        return jnp.asarray(a).at[:k].set(jnp.asarray(values, jnp.asarray(a).dtype))
+
+    zf, zb = jnp.zeros((cap,), dtype), jnp.zeros((cap,), bool)
+    new = h.replace(
+        pair_i=put(jnp.zeros((cap,), jnp.int32), entries["pair_i"]), pair_j=put(jnp.zeros((cap,), jnp.int32), entries["pair_j"]),
+        pair_bond=put(jnp.full((cap,), -1, jnp.int32), entries["pair_bond"]), valid=put(zb, np.ones(k, bool)),
+        xi=put(zf, entries["xi"]), ridged=put(zf, entries["ridged"]), offset=put(zf, entries["offset"]),
+        was_intact=put(zb, np.asarray(entries["was_intact"]).astype(bool)), f_n=put(zf, entries["f_n"]),
+        f_t=put(zf, entries["f_t"]), skin=jnp.asarray(skin, dtype))
+    d_ref, reach = pair_statics(scene, new.pair_i, new.pair_j, dtype)
+    return new.replace(d_ref=d_ref, reach=reach)
 
 
 def pair_statics(scene, pair_i, pair_j, dtype=None):
@@ -738,7 +744,6 @@ def stable_dt(params, scene, config) -> float:
     :func:`seaice_jax.timestep.critical_h`).  A particle pressed by several neighbours has faster
     modes (about ``sqrt(Z / 2)`` for ``Z`` contacts); ``run`` takes half the estimate by default.
     """
-    from .timestep import critical_h
 
     active = np.asarray(scene.active, bool)
     free = active & ~np.asarray(scene.fixed, bool)

@@ -35,15 +35,34 @@ class DivergenceError(SeaIceError, RuntimeError):
       step: first step (global index) at which the state was bad.
       time: simulated time of that step [s].
       particle: index of the particle that first went bad.
-      trajectory: the frames written before the divergence (``seaice_jax.Trajectory``).
+      trajectory: the frames written before the divergence (``seaice_jax.Trajectory``; of the
+        diverged member for an ensemble).
+      member: the ensemble member that diverged first (None for a single run).
     """
 
-    def __init__(self, message: str, *, step: int, time: float, particle: int, trajectory=None):
+    def __init__(self, message: str, *, step: int, time: float, particle: int, trajectory=None, member=None):
         super().__init__(message)
         self.step = step
         self.time = time
         self.particle = particle
         self.trajectory = trajectory
+        self.member = member
+
+
+class RunInterrupted(SeaIceError, KeyboardInterrupt):
+    """Ctrl-C or SIGTERM stopped a run after finishing, writing and checkpointing the chunk in
+    flight.  The message says where the frames are and how to continue.
+
+    Attributes:
+      outcome: the driver's record of the run so far (``driver.Outcome``); ``trajectory`` (single
+        run) or ``trajectories`` (ensemble) with the frames so far.
+    """
+
+    def __init__(self, message: str, *, outcome=None):
+        super().__init__(message)
+        self.outcome = outcome
+        self.trajectory = None
+        self.trajectories = None
 
 
 def read_toml(path, what: str = "configuration file") -> dict:

@@ -73,7 +73,7 @@ _DIAG_UNITS = {
 
 
 def _version() -> str:
-    from . import __version__
+    from ._version import __version__
 
     return __version__
 
@@ -171,6 +171,38 @@ def check_output_path(path, overwrite: bool = False, what: str = "out") -> Path:
     return path
 
 
+#: contact history entries of a frame, stored as a CF contiguous ragged array along ``contact_entry``
+_CONTACT = {
+    # name in file: (history field, dtype, units, long_name)
+    "contact_i": ("pair_i", "i4", "1", "first particle of a contact pair with history"),
+    "contact_j": ("pair_j", "i4", "1", "second particle of the pair"),
+    "contact_bond": ("pair_bond", "i4", "1", "bond joining the pair (-1: none)"),
+    "contact_was_intact": ("was_intact", "u1", "1", "the pair's bond was intact at the previous step"),
+    "contact_xi": ("xi", "f8", "m", "tangential spring displacement"),
+    "contact_ridged": ("ridged", "f8", "m2", "ridged (plastic) overlap area A_p"),
+    "contact_offset": ("offset", "f8", "m2", "overlap stored when the pair's bond broke A_0"),
+    "contact_f_n": ("f_n", "f8", "N", "last normal contact force"),
+    "contact_f_t": ("f_t", "f8", "N", "last tangential contact force"),
+}
+_RESTART = {
+    # frame entry: (names in file, dims after time, dtype, units, long_name)
+    "restart_u": (("restart_dx", "restart_dy"), ("particle",), "f8", "m", "displacement from the reference centroid (exact)"),
+    "restart_force": (("restart_fx", "restart_fy"), ("particle",), "f8", "N", "total force (velocity Verlet)"),
+    "restart_torque": (("restart_torque",), ("particle",), "f8", "N m", "total moment (velocity Verlet)"),
+    "restart_time0": (("restart_time0",), (), "f8", "s", "time at step 0 of the run segment (time = time0 + step dt)"),
+    "restart_contact_skin": (("restart_skin",), (), "f8", "m", "contact broad-phase skin"),
+}
+
+
+def contact_entries(hist: dict) -> np.ndarray:
+    """Host: the candidate slots of one frame's contact history (``ContactHistory`` fields as numpy
+    ``[C]``) that a restart needs -- the valid pairs whose history differs from a new pair's (a new
+    pair has no spring, ridge, stored overlap or force, and ``was_intact`` = "joined by a bond")."""
+    fresh = ((hist["xi"] == 0) & (hist["ridged"] == 0) & (hist["offset"] == 0) & (hist["f_n"] == 0)
+             & (hist["f_t"] == 0) & (hist["was_intact"] == (hist["pair_bond"] >= 0)))
+    return np.flatnonzero(hist["valid"] & ~fresh)
+
+
 class TrajectoryWriter:
     """Streams frames to a netCDF4 file, chunk by chunk (memory stays flat).
 
@@ -179,16 +211,25 @@ class TrajectoryWriter:
     ``path`` -- also after a divergence or an interrupt, with the frames written so far.  An existing
     ``path`` is replaced only with ``overwrite=True`` (and only then, at the rename).
 
+    Frames that carry restart fields (``rollout.restart_fields``) also store, per frame, the exact
+    displacement, the forces, the clock's origin, the contact history (entries along the
+    ``contact_entry`` dimension, ``contact_count`` per frame; a CF contiguous ragged array) and the
+    configuration (``restart_config``, JSON, buffers as they were), so that
+    ``driver.restart`` continues the run from any frame exactly.
+
     Args:
       path: output file (its folder is created).
       scene: the static geometry (numpy Scene).
       params, config: plain dicts for the attributes.
       meta: extra global attributes.
       overwrite: allow replacing an existing ``path``.
+      members: for an ensemble, ``{"params": [dict per member], "varied": {name: [value per member]},
+        "cohesion_u": [M, N] or None}``: every frame variable gets a ``member`` dimension after
+        ``time``, and each varied value is a variable along ``member``.
     """
 
     def __init__(self, path, scene: Scene, params: dict, config: dict, meta: dict | None = None,
-                 overwrite: bool = False):
+                 overwrite: bool = False, members: dict | None = None):
         import netCDF4
 
         self.path = check_output_path(path, overwrite)
@@ -200,6 +241,10 @@ class TrajectoryWriter:
         self.ds.createDimension("time", None)
         _global_attrs(self.ds, "seaice_jax run", params, config, meta)
         _write_static(self.ds, self.scene)
+        self.lead = ("time",)
+        if members is not None:
+            self._write_members(members)
+            self.lead = ("time", "member")
         t = self.ds.createVariable("time", "f8", ("time",))
         t.units = "s"
         t.long_name = "simulated time since the start of the run"
@@ -208,22 +253,62 @@ class TrajectoryWriter:
         st.units = "1"
         st.long_name = "step index"
         for name, (dims, dt, units, long_name) in _FRAME.items():
-            var = self.ds.createVariable(name, dt, dims, zlib=dt == "u1")
+            var = self.ds.createVariable(name, dt, self.lead + dims[1:], zlib=dt == "u1")
             var.units = units
             var.long_name = long_name
         self.n = 0
+        self.n_entries = 0
         self.x_ref = np.asarray(self.scene.x_ref, np.float64)
 
-    def append(self, frames: dict):
-        """Append host frames (dict of arrays with a leading time axis, as from ``observe``)."""
+    def _write_members(self, members: dict):
+        ds = self.ds
+        nm = len(members["params"])
+        ds.createDimension("member", nm)
+        var = ds.createVariable("member", "i4", ("member",))
+        var.long_name = "ensemble member"
+        var[:] = np.arange(nm)
+        ds.member_params_json = json.dumps(members["params"], sort_keys=True)
+        from .params import Params
+
+        info = Params.info()
+        for name, values in (members.get("varied") or {}).items():
+            var = ds.createVariable(f"member_{name}", "f8", ("member",))
+            var.units = info.get(name, {}).get("units", "1")
+            var.long_name = f"{name} of each member"
+            var[:] = np.asarray(values, np.float64)
+        if members.get("cohesion_u") is not None:
+            var = ds.createVariable("member_cohesion_u", "f8", ("member", "particle"))
+            var.units = "1"
+            var.long_name = "each member's uniform draw of the per-particle cohesion"
+            var[:] = np.asarray(members["cohesion_u"], np.float64)
+
+    def set_schedule(self, schedule: dict):
+        """Record the run's schedule (``dt``, ``output_interval``, ``t_end`` [s]) as attributes."""
+        for k in ("dt", "output_interval", "t_end"):
+            if k in schedule:
+                self.ds.setncattr(f"schedule_{k}", float(schedule[k]))
+
+    def _var(self, name, dims, dt, units, long_name):
+        if name not in self.ds.variables:
+            var = self.ds.createVariable(name, dt, dims)
+            var.units = units
+            var.long_name = long_name
+        return self.ds[name]
+
+    def append(self, frames: dict, config=None):
+        """Append host frames (dict of arrays with a leading time axis -- then the member axis for an
+        ensemble -- as from ``observe``); ``config``, the Config they ran with, is recorded per
+        frame when the frames carry restart fields."""
         k = len(frames["time"])
         if k == 0:
             return
         sl = slice(self.n, self.n + k)
         ds = self.ds
-        ds["time"][sl] = np.asarray(frames["time"], np.float64)
-        ds["step"][sl] = np.asarray(frames["step"], np.int64)
-        pos = self.x_ref[None] + np.asarray(frames["u"], np.float64)
+        lead = self.lead
+        ens = len(lead) == 2
+        ds["time"][sl] = np.asarray(frames["time"], np.float64)[:, 0] if ens else np.asarray(frames["time"], np.float64)
+        ds["step"][sl] = np.asarray(frames["step"], np.int64)[:, 0] if ens else np.asarray(frames["step"], np.int64)
+        pos = self.x_ref + np.asarray(frames["u"], np.float64)
         ds["x"][sl] = pos[..., 0]
         ds["y"][sl] = pos[..., 1]
         ds["theta"][sl] = np.asarray(frames["theta"], np.float64)
@@ -232,23 +317,69 @@ class TrajectoryWriter:
         ds["v"][sl] = vel[..., 1]
         ds["omega"][sl] = np.asarray(frames["omega"], np.float64)
         ds["bond_intact"][sl] = np.asarray(frames["bond_intact"]).astype("u1")
+        hist = {}
         for name, arr in frames.items():
             if name in ("time", "step", "u", "theta", "vel", "omega", "bond_intact"):
                 continue
             arr = np.asarray(arr)
+            if name.startswith("restart_contact_") and name != "restart_contact_skin":
+                hist[name[len("restart_contact_"):]] = arr
+                continue
+            if name in _RESTART:
+                names, extra_dims, dt, units, long_name = _RESTART[name]
+                for c, fname in enumerate(names):
+                    part = arr[..., c] if len(names) > 1 else arr
+                    self._var(fname, lead + extra_dims, dt, units, long_name)[sl] = part.astype(dt)
+                continue
             if name not in ds.variables:
                 if name in _DIAG_UNITS:
                     extra_dims, dt, units, long_name = _DIAG_UNITS[name]
                 else:  # an unlisted diagnostic: per particle, else per bond
                     sizes = {self.scene.n_bonds: "bond", self.scene.n_particles: "particle"}  # particle wins ties
-                    extra_dims = tuple(sizes[d] for d in arr.shape[1:])
+                    extra_dims = tuple(sizes[d] for d in arr.shape[len(lead):])
                     dt, units, long_name = "f8", "1", name
-                var = ds.createVariable(name, dt, ("time",) + tuple(extra_dims))
-                var.units = units
-                var.long_name = long_name
+                self._var(name, lead + tuple(extra_dims), dt, units, long_name)
             ds[name][sl] = arr.astype(ds[name].dtype)
+        if hist:
+            self._append_contact(sl, hist)
+        if config is not None and "restart_u" in frames:
+            import dataclasses
+
+            text = json.dumps(dataclasses.asdict(config), sort_keys=True)
+            var = self._var("restart_config", ("time",), str, "1", "the run's Config at this frame (JSON)")
+            for t in range(sl.start, sl.stop):
+                var[t] = text
         self.n += k
         ds.sync()
+
+    def _append_contact(self, sl, hist: dict):
+        ds = self.ds
+        if "contact_entry" not in ds.dimensions:
+            ds.createDimension("contact_entry", None)
+            for name, (_, dt, units, long_name) in _CONTACT.items():
+                self._var(name, ("contact_entry",), dt, units, long_name)
+            cnt = self._var("contact_count", self.lead, "i4", "1", "contact history entries of the frame")
+            cnt.sample_dimension = "contact_entry"
+        k = sl.stop - sl.start
+        ens = len(self.lead) == 2
+        counts = np.zeros((k,) + ((np.shape(hist["valid"])[1],) if ens else ()), np.int32)
+        chunks = []
+        for t in range(k):
+            for m in range(counts.shape[1] if ens else 1):
+                h = {f: (v[t, m] if ens else v[t]) for f, v in hist.items()}
+                idx = contact_entries(h)
+                if ens:
+                    counts[t, m] = len(idx)
+                else:
+                    counts[t] = len(idx)
+                chunks.append({f: h[f][idx] for f in h})
+        total = int(counts.sum())
+        if total:
+            es = slice(self.n_entries, self.n_entries + total)
+            for name, (field, dt, _, _) in _CONTACT.items():
+                ds[name][es] = np.concatenate([c[field] for c in chunks]).astype(dt)
+            self.n_entries += total
+        ds["contact_count"][sl] = counts
 
     def close(self):
         """Close the file and move it into place (idempotent)."""
@@ -306,29 +437,60 @@ def read_scene(path: str | Path) -> Scene:
         return _scene_from_ds(ds, path)
 
 
-def read_trajectory(path: str | Path):
-    """Read a run's output back into a :class:`~seaice_jax.rollout.Trajectory`."""
-    from .rollout import Trajectory
+def _member_of(ds, path, member):
+    """The member index to read (None for a single run's file)."""
+    if "member" not in ds.dimensions:
+        if member is not None:
+            raise ConfigError(f"member = {member!r}: {path} holds a single run (no member dimension)")
+        return None
+    n = len(ds.dimensions["member"])
+    if member is None:
+        raise ConfigError(f"{path}: an ensemble of {n} members; give member = 0 to {n - 1}")
+    if not -n <= member < n:
+        raise ConfigError(f"member = {member}: {path} has {n} members (0 to {n - 1})")
+    return member % n
+
+
+def _read_frames(var, member, sel=slice(None)):
+    a = var[sel]
+    if member is not None and len(var.dimensions) > 1 and var.dimensions[1] == "member":
+        a = a[:, member] if isinstance(sel, slice) else a[member]
+    return np.asarray(a)
+
+
+def _params_of(ds, member):
+    if member is not None and "member_params_json" in ds.ncattrs():
+        return json.loads(ds.member_params_json)[member]
+    return {k[len("param_"):]: float(ds.getncattr(k)) for k in ds.ncattrs()
+            if k.startswith("param_") and not k.endswith("_units")}
+
+
+def read_trajectory(path: str | Path, member: int | None = None):
+    """Read a run's output back into a :class:`~seaice_jax.trajectory.Trajectory` (for an
+    ensemble's output, the frames of ``member``)."""
+    from .trajectory import Trajectory
 
     with _open(path) as ds:
         scene = _scene_from_ds(ds, path)
         if "time" not in ds.variables:
             raise ConfigError(f"{path}: a scene file without frames (no 'time' variable)")
-        params = {k[len("param_"):]: float(ds.getncattr(k)) for k in ds.ncattrs()
-                  if k.startswith("param_") and not k.endswith("_units")}
+        m = _member_of(ds, path, member)
+        params = _params_of(ds, m)
         config = json.loads(ds.config_json) if "config_json" in ds.ncattrs() else {}
         core = {"time", "step", "x", "y", "theta", "u", "v", "omega", "bond_intact"}
         diags = {}
         for name, var in ds.variables.items():
-            if var.dimensions and var.dimensions[0] == "time" and name not in core:
-                diags[name] = np.asarray(var[:])
+            if (var.dimensions and var.dimensions[0] == "time" and name not in core
+                    and not name.startswith(("restart_", "contact_"))):
+                diags[name] = _read_frames(var, m)
+        rd = lambda name: _read_frames(ds[name], m)  # noqa: E731
         return Trajectory(
             times=np.asarray(ds["time"][:], np.float64),
-            positions=np.stack([ds["x"][:], ds["y"][:]], axis=-1).astype(np.float64),
-            angles=np.asarray(ds["theta"][:], np.float64),
-            velocities=np.stack([ds["u"][:], ds["v"][:]], axis=-1).astype(np.float64),
-            spins=np.asarray(ds["omega"][:], np.float64),
-            bond_intact=np.asarray(ds["bond_intact"][:]).astype(bool),
+            positions=np.stack([rd("x"), rd("y")], axis=-1).astype(np.float64),
+            angles=rd("theta").astype(np.float64),
+            velocities=np.stack([rd("u"), rd("v")], axis=-1).astype(np.float64),
+            spins=rd("omega").astype(np.float64),
+            bond_intact=rd("bond_intact").astype(bool),
             diagnostics=diags,
             scene=scene,
             params=params,
@@ -337,11 +499,84 @@ def read_trajectory(path: str | Path):
         )
 
 
+def read_restart(path: str | Path, frame: int = -1) -> dict:
+    """Host: everything an exact restart from frame ``frame`` of a run's output needs.
+
+    Returns a dict: ``scene``; ``config`` (the run's Config at that frame, a plain dict);
+    ``frame`` (numpy arrays ``u``, ``theta``, ``vel``, ``omega``, ``force``, ``torque``,
+    ``bond_intact``, ``sigma_1``, ``sigma_2`` and scalars ``time``, ``time0``, ``step``, ``skin``;
+    a leading member axis for an ensemble); ``contact`` (per member, the history entries as numpy
+    arrays named by ``ContactHistory`` field); ``members`` (None or the ensemble's size);
+    ``member_params`` (a dict per member, or None); ``cohesion_u`` ([M, N] or None);
+    ``schedule`` (``dt``, ``output_interval``, ``t_end``, ``time`` [s] and ``params``).
+
+    Raises:
+      ConfigError: no such file or frame, or a file written without restart fields (an older
+        version, or not by ``driver.run``): it says so rather than restarting inexactly.
+    """
+    with _open(path) as ds:
+        scene = _scene_from_ds(ds, path)
+        if "time" not in ds.variables or len(ds.dimensions["time"]) == 0:
+            raise ConfigError(f"{path}: no frames to restart from")
+        nt = len(ds.dimensions["time"])
+        if not -nt <= frame < nt:
+            raise ConfigError(f"frame = {frame}: {path} has {nt} frames (0 to {nt - 1}, or -1 for the last)")
+        t = frame % nt
+        if "restart_dx" not in ds.variables or "restart_config" not in ds.variables:
+            raise ConfigError(f"{path}: written without restart fields (no restart_dx / restart_config); "
+                              "it cannot be continued exactly -- rerun, or use io.read_state for an "
+                              "approximate restart (contact history and forces lost)")
+        ens = "member" in ds.dimensions
+        nm = len(ds.dimensions["member"]) if ens else None
+        g = lambda name: np.asarray(ds[name][t])  # noqa: E731
+        fr = {
+            "u": np.stack([g("restart_dx"), g("restart_dy")], axis=-1),
+            "force": np.stack([g("restart_fx"), g("restart_fy")], axis=-1),
+            "torque": g("restart_torque"), "theta": g("theta"),
+            "vel": np.stack([g("u"), g("v")], axis=-1), "omega": g("omega"),
+            "bond_intact": g("bond_intact").astype(bool), "time0": g("restart_time0"),
+        }
+        time = float(ds["time"][t])
+        step = int(ds["step"][t])
+        lead = (nm,) if ens else ()
+        fr["time"] = np.full(lead, time)
+        fr["step"] = np.full(lead, step, np.int64)
+        for name in ("sigma_1", "sigma_2"):
+            if name in ds.variables:
+                fr[name] = g(name)
+        if "restart_skin" in ds.variables:
+            fr["skin"] = g("restart_skin")
+        config = json.loads(ds["restart_config"][t])
+        contact = None
+        if "contact_count" in ds.variables:
+            counts = np.asarray(ds["contact_count"][:], np.int64).reshape(nt, -1)
+            start = int(counts[:t].sum())
+            contact = []
+            for m in range(counts.shape[1]):
+                n = int(counts[t, m])
+                sl = slice(start, start + n)
+                start += n
+                contact.append({field: np.asarray(ds[name][sl]) for name, (field, _, _, _) in _CONTACT.items()})
+        attrs = set(ds.ncattrs())
+        dt = float(ds.schedule_dt) if "schedule_dt" in attrs else float(ds.dt)
+        sched = {
+            "dt": dt,
+            "output_interval": float(ds.schedule_output_interval) if "schedule_output_interval" in attrs
+            else dt * int(config["steps_per_frame"]),
+            "t_end": float(ds.schedule_t_end) if "schedule_t_end" in attrs else float(ds["time"][nt - 1]),
+            "time": time, "params": _params_of(ds, None),
+        }
+        member_params = json.loads(ds.member_params_json) if ens else None
+        coh = np.asarray(ds["member_cohesion_u"][:]) if "member_cohesion_u" in ds.variables else None
+        return {"scene": scene, "config": config, "frame": fr, "contact": contact, "members": nm,
+                "member_params": member_params, "cohesion_u": coh, "schedule": sched}
+
+
 def read_state(path: str | Path, frame: int = -1, dtype=None) -> tuple[Scene, State]:
     """Scene and the state of one frame of a run's output, to restart from.
 
     The restarted state starts its own step count at 0 with ``time0`` = the frame's time; its
-    forces are recomputed before the first step (``rollout.run`` primes them).
+    forces are recomputed before the first step (``driver.run`` primes them); for an exact restart use ``read_restart`` / ``driver.restart``.
     """
     import jax.numpy as jnp
 

@@ -24,7 +24,7 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 
-from . import bonds, forcing as forcing_mod, safe
+from . import bonds, contact, fracture, forcing as forcing_mod, safe
 from .config import Config
 
 
@@ -81,8 +81,6 @@ def init_extra(config: Config, scene, dtype) -> dict:
     if config.fracture:
         extra["fracture"] = {"sigma_1": jnp.zeros((n,), dtype), "sigma_2": jnp.zeros((n,), dtype)}
     if config.contact:
-        from . import contact
-
         extra["contact"] = contact.init_history(config, scene, dtype)
     return extra
 
@@ -112,8 +110,6 @@ def loads(config: Config, ctx: Context, u, theta, vel, omega, bond_intact, time,
             bond_loads = bonds.beam_loads(ctx.beam, scene, u, theta, vel, omega)
             diag["bond_axial"] = bond_loads["axial"]
     if config.contact:
-        from . import contact
-
         with jax.named_scope("contact"):
             fc, mc, extra["contact"] = contact.contact_loads(
                 config, ctx, u, theta, vel, omega, bond_intact, extra["contact"], dt)
@@ -144,8 +140,6 @@ def loads(config: Config, ctx: Context, u, theta, vel, omega, bond_intact, time,
             moment = moment + frc.body_moment
     if config.bonds:
         if config.fracture:
-            from . import fracture
-
             with jax.named_scope("fracture"):
                 bond_intact, fdiag = fracture.update_bonds(config, ctx, bond_loads, bond_intact)
                 extra["fracture"] = {"sigma_1": fdiag["sigma_1"], "sigma_2": fdiag["sigma_2"]}
@@ -155,24 +149,6 @@ def loads(config: Config, ctx: Context, u, theta, vel, omega, bond_intact, time,
             force = force + fb
             moment = moment + mb
     return force, moment, bond_intact, extra, diag
-
-
-TERM_SCOPES = ("bond_forces", "contact", "wind_drag", "ocean_drag", "spin_drag", "relaxation", "fracture")
-
-
-def traced_terms(config: Config, params, scene, forcing) -> set[str]:
-    """Names of the physics terms present in the compiled step (read from the lowered program's
-    debug locations, i.e. what XLA actually receives -- not what the config claims)."""
-    from .rollout import make_chunk
-    from .state import initial_state
-
-    cfg = config.replace(steps_per_frame=1, frames_per_chunk=1)
-    dt = config.dtype
-    st = prepare(cfg, initial_state(scene, dt), scene.astype(dt))
-    text = jax.jit(make_chunk(cfg)).lower(
-        st, params.astype(dt), scene.astype(dt), forcing.astype(dt), jnp.asarray(1.0, dt)
-    ).as_text(debug_info=True)
-    return {name for name in TERM_SCOPES if f"/{name}/" in text or f"{name}/" in text}
 
 
 def make_step(config: Config):

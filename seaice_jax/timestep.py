@@ -28,7 +28,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from . import contact
 from .config import Config
+from .integrator import critical_h
 from .forcing import Forcing
 from .state import initial_state
 from .step import loads, make_context, prepare
@@ -68,11 +70,6 @@ class TimestepEstimate:
         if math.isfinite(self.dt_drag):
             parts.append(f"drag {self.dt_drag:.4g} s")
         return "; ".join(parts)
-
-
-def critical_h(zeta: float) -> float:
-    """Largest stable ``w dt`` of a mode with damping ratio ``zeta`` (see module docstring)."""
-    return 2.0 * (math.sqrt(1.0 + zeta * zeta) - zeta)
 
 
 def _max_wind_speed(forcing: Forcing) -> float:
@@ -201,8 +198,6 @@ def stable_timestep(scene, params, forcing: Forcing | None = None, config: Confi
     if cfg.contact and nf:
         # contacts are not active in the reference configuration: the contact term states its own
         # limit from its stiffness (contact.stable_dt)
-        from . import contact
-
         dt_contact = float(contact.stable_dt(params, scene, cfg))
     dt_max = min(dt_elastic, dt_drag, dt_contact)
     return TimestepEstimate(dt_max=dt_max, omega_max=omega_max, zeta=zeta, dt_elastic=dt_elastic, dt_drag=dt_drag,

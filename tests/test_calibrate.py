@@ -21,6 +21,7 @@ import pytest
 import seaice_jax as sj
 from seaice_jax import calibrate as cal
 from seaice_jax import fracture, runconfig
+from seaice_jax.cli import calibrate as calibrate_cli
 
 F64 = jnp.float64
 NAMES = ("E_b", "beam_radius_ratio", "cohesion_scale", "sigma_Nt", "sigma_Nc")
@@ -276,7 +277,7 @@ def test_calibrate_command(tmp_path, capsys, monkeypatch):
         '[output]\nparams = "fitted.toml"\nreport = "fitted.json"\n')
     parser = argparse.ArgumentParser()
     sub = parser.add_subparsers(dest="command")
-    p = cal.add_calibrate_parser(sub)
+    p = calibrate_cli.add_calibrate_parser(sub)
     assert p is not None
     args = parser.parse_args(["calibrate", str(cfg), "--no-verify"])
     assert args.func(args) == 0

@@ -8,7 +8,7 @@ import pytest
 import seaice_jax as sj
 from seaice_jax import checkpoint
 from seaice_jax.errors import ConfigError
-from seaice_jax.rollout import resume
+from seaice_jax.driver import resume
 
 
 def _leaves(state):

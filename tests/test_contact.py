@@ -117,7 +117,7 @@ def test_scene_needs_contact():
 def test_contact_is_traced_only_where_pairs_can_meet():
     """docs/model.md 10.1, invariant 3: one bonded sheet without fracture traces no contact code (read from
     the lowered program), a scene of loose floes does."""
-    from seaice_jax.step import traced_terms
+    from seaice_jax.rollout import traced_terms
 
     forcing = sj.Forcing(wind=sj.forcing.constant(10.0, 0.0))
     sheet = sj.sheet(nx=4, ny=3, wall="east")

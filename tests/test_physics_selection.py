@@ -1,12 +1,12 @@
 """Model only what the scene requires (issue 2, item 7): a term that is off is not traced.
 
 The evidence is the lowered XLA program itself: every term runs under a ``jax.named_scope``,
-and ``step.traced_terms`` lists the scopes present in the program's debug locations.
+and ``rollout.traced_terms`` lists the scopes present in the program's debug locations.
 """
 
 
 import seaice_jax as sj
-from seaice_jax.step import traced_terms
+from seaice_jax.rollout import traced_terms
 from _builders import square
 
 

@@ -1,5 +1,5 @@
 """From images (and the channel / Nares geometries) to bonded scenes: seaice_jax.scene.pipeline,
-channel, coast, cli_init."""
+channel, coast, and the init sub-command (seaice_jax.cli.init)."""
 
 from __future__ import annotations
 
@@ -14,12 +14,12 @@ import pytest
 import shapely
 
 import seaice_jax as sj
+from seaice_jax.cli.init import add_init_parser
 from seaice_jax.errors import ConfigError, SceneError
 from seaice_jax.geometry import convexity_defect, signed_area
 from seaice_jax.scene import channel as ch
 from seaice_jax.scene import coast
 from seaice_jax.scene.build import polygons_of
-from seaice_jax.scene.cli_init import add_init_parser
 from seaice_jax.scene.pipeline import build_scene_from_image, reduce_vertices
 from _paths import BAFFIN, BAFFIN_LAND, CROP, CROP_LAND, needs_shared
 

@@ -14,7 +14,7 @@ SCRIPT = textwrap.dedent(
     jax.config.update("jax_enable_x64", True)
     import numpy as np
     import seaice_jax as sj
-    from seaice_jax.ensemble import run_ensemble
+    from seaice_jax.driver import run_ensemble
     scene = sj.sheet(nx=4, ny=3, spacing=1000.0, wall="east")
     forcing = sj.Forcing(wind=sj.forcing.constant(15.0, 0.0))
     members = [sj.Params(E_b=e) for e in (4e8, 6e8)]

@@ -114,7 +114,7 @@ def test_frame_schedule_keeps_the_timestep(contact):
     """The automatic dt shrinks only as far as needed to end on ``duration`` (a regression: rounding
     the steps per frame down once made a 1,800 s contact run take two frames at half the dt), and a
     given dt is kept, the run covering ``duration`` with less than one step per frame beyond it."""
-    from seaice_jax.rollout import frame_schedule
+    from seaice_jax.driver import frame_schedule
 
     cfg = sj.Config(contact=contact, precision="float32")
     rng = np.random.default_rng(3)

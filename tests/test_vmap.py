@@ -4,7 +4,8 @@ import jax.numpy as jnp
 import numpy as np
 
 import seaice_jax as sj
-from seaice_jax.ensemble import run_ensemble, simulate_ensemble
+from seaice_jax.driver import run_ensemble
+from seaice_jax.ensemble import simulate_ensemble
 from seaice_jax.rollout import simulate
 
 F64 = jnp.float64
@@ -47,17 +48,17 @@ def test_ensemble_driver_traces_the_step_once():
 
 
 def test_single_run_traces_the_step_once(monkeypatch):
-    import seaice_jax.rollout as ro
+    import seaice_jax.driver as drv
 
     made = []
-    real = ro.make_chunk
+    real = drv.make_chunk
 
-    def spy(config):
-        ch = real(config)
+    def spy(config, **kw):
+        ch = real(config, **kw)
         made.append(ch)
         return ch
 
-    monkeypatch.setattr(ro, "make_chunk", spy)
+    monkeypatch.setattr(drv, "make_chunk", spy)
     scene, forcing = _scene()
     cfg = sj.Config.for_scene(scene, forcing, frames_per_chunk=3)
     traj = sj.run(scene, sj.Params(), forcing, duration=3600.0, output_interval=100.0, config=cfg, progress=False)

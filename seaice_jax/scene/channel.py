@@ -26,6 +26,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..forcing import Forcing, ramp
+from ..plots import figure_png
 from ..state import Scene
 from .quantize import _shapely
 
@@ -95,7 +96,7 @@ def channel_scene(
     """
     import time
 
-    from .pipeline import build_scene_from_geometry, figure_png, report_title
+    from .pipeline import build_scene_from_geometry, report_title
 
     ice, walls, box = channel_geometry(scale)
     scene, report, q, cl = build_scene_from_geometry(

@@ -43,7 +43,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import ConfigError, SceneError
-from ..io import atomic_path
+from ..plots import figure_png  # the build's figure (all figures live in seaice_jax.plots)
 from ..state import Scene
 from . import image as _image
 from .build import scene_from_polygons
@@ -550,93 +550,18 @@ def report_title(report: dict) -> str:
     return ", ".join(parts)
 
 
-# ================================================================================ figure
-def figure_png(path, q: Quantization, cl: dict, *, image=None, ice=None, land=None, box=None, title: str = "",
-               dpi: int = 110):
-    """A Figure-2-like PNG: (a) image, (b) ice mask, (c) the whole diagram with the ice outline in
-    red, (d) the final particles (ice coloured by area, boundary particles grey, bonds optional).
-
-    Written to a temporary file and renamed (never half-written).
-    """
-    import matplotlib
-
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
-    from matplotlib.collections import PolyCollection
-
-    shapely = _shapely()
-    box = q.density.box if box is None else box
-    x0, y0, x1, y1 = box
-    ext = [x0 / 1e3, x1 / 1e3, y0 / 1e3, y1 / 1e3]
-    with_image = image is not None or ice is not None
-    aspect = (y1 - y0) / max(x1 - x0, 1e-300)
-    npan = 4 if with_image else 2
-    fig, axs = plt.subplots(1, npan, figsize=(5 * npan, min(max(4.0 * aspect, 3.0), 9.0) + 1.6),
-                            constrained_layout=True)
-    if not with_image:
-        axs = [None, None, *axs]
-    ax = axs[0]
-    if image is not None:
-        im = np.asarray(image)
-        if im.dtype == bool:
-            ax.imshow(im, cmap="gray", extent=ext)
-        else:
-            g = _image._scale(_image.split_alpha(im)[0])
-            ax.imshow(g if g.ndim == 3 else g, cmap=None if g.ndim == 3 else "gray", extent=ext,
-                      vmin=0, vmax=1)
-    if ax is not None:
-        ax.set_title("(a) image")
-    ax = axs[1]
-    if ice is not None:
-        rgb = np.zeros(ice.shape + (3,))
-        rgb[ice] = (1.0, 1.0, 1.0)
-        rgb[~ice] = (0.05, 0.15, 0.35)
-        if land is not None:
-            rgb[land] = (0.45, 0.35, 0.25)
-        ax.imshow(rgb, extent=ext)
-    if ax is not None:
-        ax.set_title("(b) ice mask (white), water (blue), land (brown)")
-
-    def outline(ax):
-        for g in shapely.get_parts(q.density.domain):
-            for ring in [g.exterior, *g.interiors]:
-                c = np.asarray(ring.coords) / 1e3
-                ax.plot(c[:, 0], c[:, 1], color="red", lw=0.6)
-
-    ax = axs[2]
-    allc = [c / 1e3 for c in q.cells if len(c) >= 3]
-    ax.add_collection(PolyCollection(allc, facecolors="none", edgecolors="k", linewidths=0.2))
-    outline(ax)
-    lab = ("c", "d") if with_image else ("a", "b")
-    what = "equal-ice-area" if q.info.get("targets") == "uniform" else "target-area"
-    ax.set_title(f"({lab[0]}) power diagram, {len(q.cells)} {what} cells")
-    ax = axs[3]
-    polys = cl["polygons"]
-    fixed = cl["fixed"]
-    ice_polys = [p / 1e3 for p, f in zip(polys, fixed) if not f]
-    fx_polys = [p / 1e3 for p, f in zip(polys, fixed) if f]
-    areas = np.array([_area(p) for p, f in zip(polys, fixed) if not f]) / 1e6
-    pc = PolyCollection(ice_polys, array=areas, cmap="viridis", edgecolors="k", linewidths=0.15)
-    ax.add_collection(pc)
-    if fx_polys:
-        ax.add_collection(PolyCollection(fx_polys, facecolors="0.55", edgecolors="k", linewidths=0.15))
-    fig.colorbar(pc, ax=ax, shrink=0.7, label="ice particle area [km$^2$]")
-    ax.set_title(f"({lab[1]}) {len(ice_polys)} ice (colour) + {len(fx_polys)} boundary (grey) particles")
-    axs = [a for a in axs if a is not None]
-    for ax in axs:
-        ax.set_xlim(ext[0], ext[1])
-        ax.set_ylim(ext[2], ext[3])
-        ax.set_aspect("equal")
-        ax.set_xlabel("x [km]")
-    axs[0].set_ylabel("y [km]")
-    if title:
-        fig.suptitle(title)
-    path = Path(path)
-    try:
-        with atomic_path(path, ".png") as tmp:
-            fig.savefig(tmp, dpi=dpi)
-    finally:
-        plt.close(fig)
-    return path
-
-
+def report_summary(report: dict) -> dict:
+    """The headline figures of a build report (JSON-serialisable)."""
+    keys = ("n_cells", "n_particles", "n_ice", "n_ice_interior", "n_ice_edge", "n_fixed", "n_dropped", "n_bonds",
+            "captured_fraction", "captured_fraction_with_fixed", "area_cv_interior", "area_cv_ice_particles",
+            "ice_area_cv_ice_particles",
+            "cell_ice_area_rel_error_max", "vertices_max", "ice_area_m2")
+    out = {k: report[k] for k in keys if k in report}
+    m = report.get("mask", {})
+    for k in ("threshold", "ice_fraction", "ice_pixels"):
+        if k in m:
+            out[k] = m[k]
+    if "fsd_fit" in report:
+        out["fsd_fit"] = report["fsd_fit"]
+    out["seconds_total"] = report.get("seconds", {}).get("total")
+    return out

@@ -1,29 +1,35 @@
-"""The ``seaice-jax`` command line.
+"""``seaice-jax run``: run a scene from a TOML configuration (or a scene file); frames stream to netCDF.
 
     seaice-jax run [CONFIG.toml] [--out FILE.nc] [--hours H] [--dt S] [--precision float32|float64]
                    [--force] [--quiet]
 
-    seaice-jax init IMAGE --particles N [--landmask MASK] [--pixel-size M] --out scene.nc
-    seaice-jax init --scene channel|nares --out scene.nc
-    seaice-jax calibrate calibration/CONFIG.toml [--out fitted.toml]
-    seaice-jax plot RUN.nc [--frame K] [--out FIG.png]
-
 Without CONFIG, ``run`` runs the default scene shipped with the package (a bonded sheet pushed by
-wind against a fixed wall; ``seaice_jax/scenes/default.toml``).
+wind against a fixed wall; ``seaice_jax/scenes/default.toml``).  Exit status 3 when the run
+diverges.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import shlex
 import math
+import shlex
 import sys
 import time
 from pathlib import Path
 
+import jax
+import numpy as np
 
-def _run_parser(sub):
+from .. import forcing as forcing_mod
+from .. import runconfig
+from ..driver import restart, resume, run
+from ..errors import ConfigError, DivergenceError, RunInterrupted
+from ..io import check_output_path
+
+
+def add_run_parser(sub):
+    """Add the ``run`` sub-command to an argparse sub-parsers object; returns its parser (``func=run_command``)."""
     p = sub.add_parser("run", help="run a scene from a TOML configuration (default: the built-in sheet)",
                        description="Run a scene; frames stream to a netCDF file.")
     p.add_argument("config", nargs="?", help="run configuration (TOML), or a scene file (netCDF from `seaice-jax "
@@ -47,12 +53,14 @@ def _run_parser(sub):
                    "and reports progress once per chunk (default: the config's run.frames_per_chunk, else 8)")
     p.add_argument("--resume", help="continue the run saved in this checkpoint file to its end time (same "
                    "dt, frames and buffers); writes a new output file (--out)")
+    p.add_argument("--restart", metavar="RUN.nc[:FRAME]", help="continue the run (single or ensemble) in this "
+                   "output file from its frame FRAME (default: the last), exactly, to --hours (the run's end time: "
+                   "the config's run.hours by default); writes a new output file (--out)")
+    p.set_defaults(func=run_command)
     return p
 
 
 def _vector(text: str) -> tuple[float, float]:
-    import argparse
-
     try:
         u, v = (float(c) for c in text.split(","))
     except ValueError:
@@ -62,12 +70,9 @@ def _vector(text: str) -> tuple[float, float]:
     return u, v
 
 
-def _cmd_run(args) -> int:
-    import jax
-
-    from . import runconfig
-    from .errors import ConfigError, DivergenceError
-    from .rollout import run
+def run_command(args) -> int:
+    """Run ``seaice-jax run`` from parsed arguments; returns the exit status (0 ok, 3 diverged,
+    130 interrupted with the frames so far written)."""
 
     cfg_path = Path(args.config) if args.config else runconfig.default_config_path()
     if args.wind is not None and runconfig.is_netcdf(cfg_path):
@@ -75,8 +80,6 @@ def _cmd_run(args) -> int:
     else:
         spec = runconfig.load(cfg_path)
         if args.wind is not None:
-            from . import forcing as forcing_mod
-
             spec.forcing = forcing_mod.Forcing(wind=forcing_mod.ramp(*args.wind, 24 * 3600.0), ocean=spec.forcing.ocean)
     precision = args.precision or spec.precision or "float64"
     if precision == "float64":
@@ -90,8 +93,6 @@ def _cmd_run(args) -> int:
     dt = args.dt if args.dt is not None else spec.dt
     out = args.out if args.out is not None else spec.out
     if out is not None:  # before any work: an existing file is never lost
-        from .io import check_output_path
-
         check_output_path(out, args.overwrite, "--out" if args.out is not None else "run.out")
     print(f"seaice-jax run {cfg_path}", file=sys.stderr)
     print(f"  scene: {spec.scene.n_active} particles ({spec.scene.n_free} free), "
@@ -99,17 +100,34 @@ def _cmd_run(args) -> int:
     print(f"  {config.describe()}", file=sys.stderr)
     t0 = time.perf_counter()
     meta = {"command_line": " ".join(shlex.quote(a) for a in sys.argv)}
+    hint = None
+    if out is not None:
+        nxt = Path(out).with_name(Path(out).stem + "_continued" + Path(out).suffix)
+        hint = f"seaice-jax run {shlex.quote(str(cfg_path))} --restart {shlex.quote(str(out))} --out {shlex.quote(str(nxt))}"
+    if args.resume and args.restart:
+        raise ConfigError("--resume and --restart: give one (a checkpoint file, or a run's output file)")
     try:
-        if args.resume:
-            from .rollout import resume
-
+        if args.restart:
+            src, frame = _restart_source(args.restart)
+            if out is not None and Path(out).resolve() == src.resolve():
+                raise ConfigError(f"--restart {args.restart}: give a new --out file ({str(src)!r} is the run's output)")
+            res = restart(src, frame, params=spec.params, forcing=spec.forcing, t_end=hours * 3600.0, config=config,
+                          out=out, keep_frames=False, progress=not args.quiet, metadata=meta,
+                          overwrite=args.overwrite, resume_hint=hint)
+            if isinstance(res, tuple):  # an ensemble's output
+                trajs, s = res
+                print(f"summary: {len(trajs)} members to t = {trajs[0].times[-1] / 3600:.4g} h in {out}; "
+                      f"{s['steps']} steps, {s['particle_steps_per_s']:.4g} particle-steps/s", file=sys.stderr)
+                return 0
+            traj = res
+        elif args.resume:
             if out == spec.out and out is not None:
                 raise ConfigError(f"--resume: give a new --out file (the config's run.out {out!r} holds the "
                                   "first part of the run)")
             traj = resume(spec.scene, spec.params, spec.forcing, args.resume, out=out, keep_frames=False,
                           frames_per_chunk=args.frames_per_chunk,
                           progress=not args.quiet, metadata=meta, checkpoint=args.checkpoint,
-                          checkpoint_every_s=args.checkpoint_every, overwrite=args.overwrite)
+                          checkpoint_every_s=args.checkpoint_every, overwrite=args.overwrite, resume_hint=hint)
         else:
             traj = run(
                 spec.scene, spec.params, spec.forcing, duration=hours * 3600.0, dt=dt,
@@ -117,13 +135,15 @@ def _cmd_run(args) -> int:
                 progress=not args.quiet, force=args.force or spec.force, metadata=meta,
                 dt_fraction=args.dt_fraction if args.dt_fraction is not None else spec.dt_fraction,
                 checkpoint=args.checkpoint, checkpoint_every_s=args.checkpoint_every, overwrite=args.overwrite,
+                resume_hint=hint,
             )
     except DivergenceError as e:
         print(f"seaice-jax: {e}", file=sys.stderr)
         return 3
+    except RunInterrupted as e:
+        print(f"seaice-jax: {e}", file=sys.stderr)
+        return 130
     s = traj.stats
-    import numpy as np
-
     speed = np.hypot(*traj.velocities[-1].T)
     free = np.asarray(traj.scene.active) & ~np.asarray(traj.scene.fixed)
     broken = int(np.sum(np.asarray(traj.scene.bond_active) & ~traj.bond_intact[-1]))
@@ -147,66 +167,9 @@ def _cmd_run(args) -> int:
     return 0
 
 
-def _plot_parser(sub):
-    p = sub.add_parser("plot", help="figure of one frame of a run's output (speed, damage, stresses)")
-    p.add_argument("output", help="a run's netCDF output")
-    p.add_argument("--frame", type=int, default=-1, help="frame index (default: the last)")
-    p.add_argument("--out", help="PNG file (default: OUTPUT with .png)")
-    return p
-
-
-def _cmd_plot(args) -> int:
-    from .io import read_trajectory
-    from .plots import frame_figure
-
-    from .errors import ConfigError
-
-    traj = read_trajectory(args.output)
-    if not -traj.n_frames <= args.frame < traj.n_frames:
-        raise ConfigError(f"--frame = {args.frame}: {args.output} has {traj.n_frames} frames "
-                          f"(0 to {traj.n_frames - 1}, or -1 for the last)")
-    out = args.out or str(Path(args.output).with_suffix(".png"))
-    frame_figure(traj, args.frame, out)
-    print(f"wrote {out}", file=sys.stderr)
-    return 0
-
-
-def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
-        prog="seaice-jax",
-        description="Differentiable bonded discrete-element sea-ice model (West et al. 2022) in JAX.",
-    )
-    from . import __version__
-
-    parser.add_argument("--version", action="version", version=f"seaice-jax {__version__}")
-    sub = parser.add_subparsers(dest="command", required=True)
-    _run_parser(sub).set_defaults(func=_cmd_run)
-    _plot_parser(sub).set_defaults(func=_cmd_plot)
-    try:
-        from .scene import cli_init
-    except ImportError:
-        cli_init = None
-    if cli_init is not None:
-        p = cli_init.add_init_parser(sub)
-        if p is not None:
-            p.set_defaults(func=cli_init.init_command)
-    from . import calibrate
-
-    calibrate.add_calibrate_parser(sub)  # sets func=calibrate_command
-    return parser
-
-
-def main(argv=None) -> int:
-    from .errors import SeaIceError
-
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    try:
-        return int(args.func(args) or 0)
-    except SeaIceError as e:
-        print(f"seaice-jax: error: {e}", file=sys.stderr)
-        return 2
-
-
-if __name__ == "__main__":
-    sys.exit(main())
+def _restart_source(text: str) -> tuple[Path, int]:
+    """``RUN.nc[:FRAME]`` -> (path, frame); FRAME may be negative (-1: the last)."""
+    path, sep, frame = text.rpartition(":")
+    if sep and frame.lstrip("-").isdigit():
+        return Path(path), int(frame)
+    return Path(text), -1

@@ -8,6 +8,7 @@ Usage::
     seaice-jax init --scene nares   [--particles N] --out nares.nc   [--figure fig.png]
 
 Wire it into the main parser with :func:`add_init_parser` (it sets ``func=init_command``).
+The scene building itself is :mod:`seaice_jax.scene` (``pipeline``, ``channel``, ``coast``).
 Outputs are written only once everything is built (scene file atomically, then the figure and
 the report renamed into place), so a failure leaves nothing half-written.  Errors
 (:class:`~seaice_jax.errors.SeaIceError`) print one line and return exit status 2.
@@ -24,7 +25,13 @@ import tempfile
 import time
 from pathlib import Path
 
+import numpy as np
+
 from ..errors import ConfigError, SeaIceError
+from ..io import write_scene
+from ..scene.channel import DEFAULT_PARTICLES, channel_scene
+from ..scene.coast import NARES_DEFAULT_CELLS, nares_scene
+from ..scene.pipeline import build_scene_from_image, report_summary
 
 SCENES = ("channel", "nares")
 
@@ -106,23 +113,6 @@ def _tmp_beside(path: Path, suffix: str) -> str:
     return tmp
 
 
-def summary(report: dict) -> dict:
-    """The headline figures of a build report (JSON-serialisable)."""
-    keys = ("n_cells", "n_particles", "n_ice", "n_ice_interior", "n_ice_edge", "n_fixed", "n_dropped", "n_bonds",
-            "captured_fraction", "captured_fraction_with_fixed", "area_cv_interior", "area_cv_ice_particles",
-            "ice_area_cv_ice_particles",
-            "cell_ice_area_rel_error_max", "vertices_max", "ice_area_m2")
-    out = {k: report[k] for k in keys if k in report}
-    m = report.get("mask", {})
-    for k in ("threshold", "ice_fraction", "ice_pixels"):
-        if k in m:
-            out[k] = m[k]
-    if "fsd_fit" in report:
-        out["fsd_fit"] = report["fsd_fit"]
-    out["seconds_total"] = report.get("seconds", {}).get("total")
-    return out
-
-
 def init_command(args) -> int:
     """Run ``seaice-jax init`` from parsed arguments; returns the exit status (0 ok, 2 error)."""
     try:
@@ -151,23 +141,17 @@ def _init(args) -> int:
     targets = parse_fsd(args.fsd)
     try:
         if args.scene == "channel":
-            from .channel import DEFAULT_PARTICLES, channel_scene
-
             n = DEFAULT_PARTICLES if args.particles is None else args.particles
             scene, report = channel_scene(n, seed=args.seed, scale=args.scale, lloyd_steps=args.lloyd_steps,
                                           boundary_depth=args.boundary_depth, cohesion_seed=args.cohesion_seed,
                                           targets=targets, figure=fig_tmp, progress=progress)
         elif args.scene == "nares":
-            from .coast import NARES_DEFAULT_CELLS, nares_scene
-
             n = NARES_DEFAULT_CELLS if args.particles is None else args.particles
             scene, report = nares_scene(n, seed=args.seed, data_dir=args.nares_data, lloyd_steps=args.lloyd_steps,
                                         coast_tolerance=args.coast_tolerance, boundary_depth=args.boundary_depth,
                                         cohesion_seed=args.cohesion_seed, targets=targets, figure=fig_tmp,
                                         progress=progress)
         else:
-            from .pipeline import build_scene_from_image
-
             scene, report = build_scene_from_image(
                 args.image, args.particles, landmask=args.landmask, pixel_size=args.pixel_size, seed=args.seed,
                 origin=tuple(args.origin), threshold=_threshold(args.threshold), invert=args.invert,
@@ -176,9 +160,7 @@ def _init(args) -> int:
                 coast_tolerance=args.coast_tolerance, border=args.border, cohesion_seed=args.cohesion_seed,
                 figure=fig_tmp, progress=progress)
         report.pop("figure", None)
-        head = summary(report)
-        from ..io import write_scene
-
+        head = report_summary(report)
         cmd = "seaice-jax " + " ".join(shlex.quote(a) for a in sys.argv[1:]) if sys.argv else "seaice-jax init"
         write_scene(out, scene, meta={"command_line": cmd, "scene_report": json.dumps(head, default=float)})
         if rep_tmp:
@@ -201,34 +183,14 @@ def _init(args) -> int:
               f"{t:.1f} s", file=sys.stderr)
         if args.figure:
             print(f"wrote {args.figure}", file=sys.stderr)
-        import shlex
-
         print(f"run it (fracture + contact, wind ramp to 22 m/s along +x over 24 h, 6 h): "
               f"seaice-jax run {shlex.quote(str(out))} [--hours H] [--wind U,V]", file=sys.stderr)
     return 0
 
 
 def _jsonable(o):
-    try:
-        import numpy as np
-
-        if isinstance(o, np.generic):
-            return o.item()
-        if isinstance(o, np.ndarray):
-            return o.tolist()
-    except ImportError:  # pragma: no cover
-        pass
+    if isinstance(o, np.generic):
+        return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
     return str(o)
-
-
-def main(argv=None) -> int:
-    """Stand-alone entry (``python -m seaice_jax.scene.cli_init init ...``) until ``seaice_jax.cli`` wires it."""
-    ap = argparse.ArgumentParser(prog="seaice-jax")
-    sub = ap.add_subparsers(dest="command", required=True)
-    add_init_parser(sub)
-    args = ap.parse_args(argv)
-    return args.func(args)
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

@@ -1,0 +1,137 @@
+"""The host driver (issue 11): restarts from any frame of a run's output are exact, ensemble members
+equal their single runs, an interrupt finishes the chunk in flight and keeps the output."""
+
+import os
+import signal
+
+import jax
+import numpy as np
+import pytest
+
+import seaice_jax as sj
+from seaice_jax import driver
+from seaice_jax.errors import ConfigError, RunInterrupted
+
+
+def _breaking_sheet():
+    """A 5 x 4 bonded sheet pushed against a wall by a strong wind, weak enough to break within
+    the first 500 s (fracture and contact on), so that contact history exists before T."""
+    sheet = sj.sheet(5, 4, spacing=2000.0, wall="east")
+    forcing = sj.Forcing(wind=sj.forcing.ramp(30.0, 5.0, 300.0))
+    config = sj.Config.for_scene(sheet, forcing).replace(fracture=True, contact=True, frames_per_chunk=2)
+    return sheet, forcing, config
+
+
+def _leaves(state):
+    return [np.asarray(x) for x in jax.tree_util.tree_leaves(jax.device_get(state))]
+
+
+def _broken(scene, traj, k=-1):
+    return int(np.sum(np.asarray(scene.bond_active) & ~traj.bond_intact[k]))
+
+
+PARAMS = sj.Params(c_min=4e3, c_max=8e3)
+RUN = dict(dt=0.25, output_interval=250.0, progress=False)
+
+
+@pytest.fixture(scope="module")
+def whole(tmp_path_factory):
+    """The reference: 1,000 s (4 frames in chunks of 2) with its output."""
+    sheet, forcing, config = _breaking_sheet()
+    out = tmp_path_factory.mktemp("whole") / "whole.nc"
+    return sj.run(sheet, PARAMS, forcing, duration=1000.0, out=out, config=config, **RUN)
+
+
+def test_restart_from_output_equals_the_uninterrupted_run(whole, tmp_path):
+    """A run of 2T equals a run of T restarted from its output for T, bit for bit (item 2)."""
+    sheet, forcing, config = _breaking_sheet()
+    first = sj.run(sheet, PARAMS, forcing, duration=500.0, out=tmp_path / "first.nc", config=config, **RUN)
+    assert _broken(sheet, first) > 0  # bonds broke before T ...
+    h = first.final_state.extra["contact"]
+    assert float(np.max(np.abs(np.asarray(h.xi)))) > 0  # ... and the contact history is not trivial
+    second = driver.restart(tmp_path / "first.nc", forcing=forcing, t_end=1000.0, out=tmp_path / "second.nc",
+                            progress=False)
+    a, b = _leaves(whole.final_state), _leaves(second.final_state)
+    assert len(a) == len(b)
+    for x, y in zip(a, b):
+        np.testing.assert_array_equal(x, y)  # bit for bit, every leaf of the state (history included)
+    np.testing.assert_array_equal(second.positions, whole.positions[2:])
+    assert _broken(sheet, second) == _broken(sheet, whole)
+
+
+def test_restart_refuses_what_it_cannot_continue(tmp_path):
+    sheet, forcing, config = _breaking_sheet()
+    with pytest.raises(ConfigError, match="does not exist"):
+        driver.restart(tmp_path / "missing.nc")
+    scene_file = tmp_path / "scene.nc"
+    sj.write_scene(scene_file, sheet)
+    with pytest.raises(ConfigError, match="no frames"):
+        driver.restart(scene_file)
+
+
+def test_contact_ensemble_members_equal_their_single_runs(whole):
+    """Three members over the paper's three cohesion ranges (scaled down to break this small
+    sheet), fracture and contact on, one compiled vmapped rollout: each member equals the same
+    run made alone (float64, same dt).  Agreement is to round-off, not bitwise: the batched
+    program vectorises the same arithmetic differently."""
+    sheet, forcing, config = _breaking_sheet()
+    members = [sj.Params(c_min=lo, c_max=hi) for lo, hi in ((3.2e3, 4.8e3), (4.0e3, 8.0e3), (4.8e3, 6.4e3))]
+    assert members[1] == PARAMS  # its single run is the module's reference run
+    kw = dict(duration=1000.0, output_interval=250.0, config=config)
+    trajs, stats = driver.run_ensemble(sheet, members, forcing, dt=0.25, **kw)
+    assert stats["members"] == 3 and stats["n_traces"] == 1
+    broken = [_broken(sheet, t) for t in trajs]
+    assert broken[0] > 0 and len(set(broken)) > 1  # the members break, and differently
+    for m, p in enumerate(members):
+        single = whole if m == 1 else sj.run(sheet, p, forcing, dt=0.25, progress=False, **kw)
+        np.testing.assert_array_equal(single.bond_intact, trajs[m].bond_intact)
+        np.testing.assert_allclose(trajs[m].positions, single.positions, rtol=0, atol=1e-6)
+        np.testing.assert_allclose(trajs[m].velocities, single.velocities, rtol=0, atol=1e-10)
+
+
+def test_ensemble_output_has_a_member_dimension_and_restarts(tmp_path):
+    """The ensemble's output holds every member along ``member`` with the varied values, reads
+    back per member, and an ensemble restarted from its frame 1 ends where the whole one ends."""
+    sheet, forcing, config = _breaking_sheet()
+    members = [sj.Params(c_min=4e3, c_max=6e3), sj.Params(c_min=5e3, c_max=8e3)]
+    draws = driver.cohesion_draws(sheet, [1, 2])
+    kw = dict(duration=1000.0, output_interval=250.0, config=config, cohesion_u=draws)
+    trajs, stats = driver.run_ensemble(sheet, members, forcing, out=tmp_path / "ens.nc", **kw)
+    import netCDF4
+
+    with netCDF4.Dataset(tmp_path / "ens.nc") as ds:
+        assert len(ds.dimensions["member"]) == 2
+        np.testing.assert_array_equal(ds["member_c_min"][:], [4e3, 5e3])
+        assert ds["x"].dimensions == ("time", "member", "particle")
+    back = sj.read_trajectory(tmp_path / "ens.nc", member=1)
+    np.testing.assert_array_equal(back.positions, trajs[1].positions)
+    with pytest.raises(ConfigError, match="give member"):
+        sj.read_trajectory(tmp_path / "ens.nc")
+    again, _ = driver.restart(tmp_path / "ens.nc", 1, forcing=forcing, out=tmp_path / "ens2.nc")
+    for a, b in zip(again, trajs):
+        np.testing.assert_array_equal(a.positions[-1], b.positions[-1])
+
+
+def test_an_interrupt_finishes_the_chunk_and_keeps_the_output(whole, tmp_path):
+    """SIGINT during a chunk (sent here by the loop's own per-chunk hook, so the timing is
+    deterministic): the chunk in flight is finished and written, the file is closed and readable,
+    and the error says how to continue.  Restarting from that file's frame 1 -- a frame inside a
+    chunk -- completes the run exactly."""
+    sheet, forcing, config = _breaking_sheet()
+    plan = driver.prepare(sheet, [PARAMS], forcing, config, duration=1000.0, dt=0.25, output_interval=250.0)
+    out = tmp_path / "cut.nc"
+    writer = driver._writer(out, sheet, plan, [PARAMS], forcing, None, False)
+
+    def interrupt(frames):
+        os.kill(os.getpid(), signal.SIGINT)
+        return False
+
+    with pytest.raises(RunInterrupted, match="continue with: resume-me") as info:
+        driver.drive(plan, sheet, [PARAMS], forcing, writer=writer, on_chunk=interrupt, resume_hint="resume-me")
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # the handler is restored
+    cut = sj.read_trajectory(out)
+    assert cut.n_frames == 3  # the first frame and the 2 frames of the chunk in flight
+    assert info.value.outcome.stats["steps"] == 2000
+    rest = driver.restart(out, 1, forcing=forcing, out=tmp_path / "rest.nc", progress=False)
+    assert rest.times[0] == whole.times[1] and rest.times[-1] == whole.times[-1]
+    np.testing.assert_array_equal(rest.positions, whole.positions[1:])
