@@ -142,17 +142,17 @@ def _chunk_with_growth(cfg, compiled, st, p, sc, f, dt):
     start state that ``compiled`` takes."""
     import jax
 
-    from seaice_jax import contact
+    from seaice_jax import contact, contact_buffers
 
     saved = st
     out, frames = jax.block_until_ready(compiled(st, p, sc, f, dt))
     grows, compile_s = 0, 0.0
-    while cfg.contact and contact.overflowed(out):
+    while cfg.contact and contact_buffers.overflowed(out):
         grows += 1
         if grows > MAX_GROWS:
             raise RuntimeError(f"contact buffers overflowed {MAX_GROWS} times in one chunk")
-        cfg = contact.grow(cfg, out)
-        saved = contact.resize_history(cfg, saved, sc)
+        cfg = contact_buffers.grow(cfg, out)
+        saved = contact_buffers.resize_history(cfg, saved, sc)
         compiled, c = _compile(cfg, saved, p, sc, f, dt)
         compile_s += c
         out, frames = jax.block_until_ready(compiled(saved, p, sc, f, dt))

@@ -78,7 +78,7 @@ class Config:
       contact_rebuild_steps: steps between two broad-phase rebuilds (a divisor of
         ``steps_per_frame``; 0: every frame).  ``run`` sets it so that a rebuild happens at least
         every 600 s of simulated time.
-      On overflow ``run`` grows these (``contact.grow``), says so on stderr and redoes the chunk.
+      On overflow ``run`` grows these (``contact_buffers.grow``), says so on stderr and redoes the chunk.
     """
 
     bonds: bool = True

@@ -36,7 +36,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import checkpoint as ckpt
-from . import contact, io
+from . import contact, contact_buffers, io
 from .config import Config
 from .errors import ConfigError, DivergenceError, RunInterrupted, TimestepError
 from .forcing import Forcing
@@ -106,9 +106,12 @@ def _check_state_shapes(scene: Scene, state: State, members: int | None = None):
     lead = () if members is None else (members,)
     got_u, got_b = tuple(np.shape(state.u)), tuple(np.shape(state.bond_intact))
     if got_u != lead + (n, 2) or got_b != lead + (b,):
-        what = "" if members is None else f" for {members} members"
-        raise ConfigError(f"state: displacement shape {got_u} and bond mask {got_b}, but the scene{what} needs "
-                          f"{lead + (n, 2)} and {lead + (b,)}; a state belongs to the scene it was made from")
+        if got_u[len(lead):-1] != (n,) or got_b[len(lead):] != (b,):
+            raise ConfigError(f"state: {got_u[-2] if len(got_u) > 1 else '?'} particle and "
+                              f"{got_b[-1] if got_b else '?'} bond slots, but the scene has {n} and {b}; "
+                              "a state belongs to the scene it was made from")
+        raise ConfigError(f"state: leading shape {got_u[:-2]} for {members} members; give one state, or a batch "
+                          f"with a leading axis of {members}")
 
 
 def _check_forcing_shapes(scene: Scene, forcing: Forcing):
@@ -396,8 +399,11 @@ def drive(plan: Plan, scene: Scene, params: Sequence[Params], forcing: Forcing, 
             state, d_params, d_scene, d_forcing, d_dt)
     jax.block_until_ready(state)
     compile_s = _time.perf_counter() - t_c0
+    memory = _program_bytes(compiled)
+    mem_txt = "" if memory is None else (f"; XLA buffers {memory / 2**20:.1f} MiB" +
+                                         ("" if not batched else f", {memory / nb / 2**20:.2f} MiB per member"))
     say(f"compiled the chunk ({config.frames_per_chunk} frames x {config.steps_per_frame} steps"
-        f"{'' if not batched else f', {nb} members'}) [{compile_s:.1f} s]")
+        f"{'' if not batched else f', {nb} members'}) [{compile_s:.1f} s]{mem_txt}")
 
     obs = lambda s: observe(config, s, d_scene, restart)  # noqa: E731
     first = jax.jit(jax.vmap(obs) if batched else obs)(state)
@@ -428,14 +434,14 @@ def drive(plan: Plan, scene: Scene, params: Sequence[Params], forcing: Forcing, 
             for _ in range(plan.n_chunks):
                 saved = state
                 state, frames = compiled(state, d_params, d_scene, d_forcing, d_dt)
-                while config.contact and contact.overflowed(state):
+                while config.contact and contact_buffers.overflowed(state):
                     # a capacity change is a deliberate host-side reallocation and recompilation;
                     # grow() takes the largest need over the members, so all of them fit
-                    config = contact.grow(config, state)
+                    config = contact_buffers.grow(config, state)
                     print(f"seaice_jax: a contact buffer overflowed at t = {float(np.max(saved.time)):.6g} s; redoing "
                           f"the chunk with capacity {config.contact_capacity} pairs, skin {config.contact_skin:.4g} m",
                           file=sys.stderr)
-                    saved = contact.resize_history(config, saved, d_scene)
+                    saved = contact_buffers.resize_history(config, saved, d_scene)
                     compiled, chunk_fn = compile_chunk(config, saved)
                     grown += 1
                     state, frames = compiled(saved, d_params, d_scene, d_forcing, d_dt)
@@ -493,6 +499,7 @@ def drive(plan: Plan, scene: Scene, params: Sequence[Params], forcing: Forcing, 
         "chunks": chunk_log, "device": jax.devices()[0].device_kind, "physics": config.describe(),
         "members": nb or 1, "sharded_over": 1 if sharding is None else len(sharding.mesh.devices.ravel()),
         "buffer_growths": grown, "n_traces": chunk_fn_traces(chunk_fn),
+        "program_bytes": memory, "program_bytes_per_member": None if memory is None else memory / (nb or 1),
     }
     frames_list = kept if keep_frames else [kept[0], {k: v[-1:] for k, v in last.items()}]
     out = Outcome(state=state, frames=frames_list, plan=plan, stats=stats, stopped_early=stopped_early)
@@ -503,6 +510,24 @@ def drive(plan: Plan, scene: Scene, params: Sequence[Params], forcing: Forcing, 
         raise RunInterrupted(f"run interrupted ({interrupted}) at t = {t_now:.6g} s = {t_now / 3600:.4g} h after "
                              f"{steps_done} steps{where}{hint}", outcome=out)
     return out
+
+
+def _program_bytes(compiled) -> int | None:
+    """Bytes XLA assigns to a compiled program (temporaries + arguments + outputs), or None where
+    the backend does not say."""
+    try:
+        m = compiled.memory_analysis()
+        return int(m.temp_size_in_bytes + m.argument_size_in_bytes + m.output_size_in_bytes)
+    except Exception:  # not every backend / version reports it
+        return None
+
+
+def largest_batch(bytes_per_member: float, budget_bytes: float, fixed_bytes: float = 0.0) -> int:
+    """The most members whose program fits ``budget_bytes`` (from a measured ``bytes_per_member``,
+    e.g. ``stats["program_bytes_per_member"]``, and the members' shared ``fixed_bytes``)."""
+    if not bytes_per_member > 0:
+        raise ConfigError(f"bytes_per_member = {bytes_per_member!r}: must be > 0")
+    return max(0, int((budget_bytes - fixed_bytes) // bytes_per_member))
 
 
 def chunk_fn_traces(fn) -> int | None:
@@ -828,7 +853,7 @@ def restart_state(path: str | Path, frame: int = -1, *, config: Config | None = 
                                  "sigma_2": jnp.asarray(kin["sigma_2"], dtype)}
         if file_cfg.contact:
             hist = rec["contact"][0 if m is None else m]
-            extra["contact"] = contact.restored_history(file_cfg, scene, dtype, hist, kin["skin"])
+            extra["contact"] = contact_buffers.restored_history(file_cfg, scene, dtype, hist, kin["skin"])
         return st.replace(extra=extra)
 
     if members is None:

@@ -141,7 +141,7 @@ def simulate(config: Config, params, scene, forcing, dt, n_frames: int, state: S
 
     Compiled once per ``(config, n_frames)`` and input shapes (``jax.jit`` with those static).
     With contact on and a concrete scene, the contact buffers are sized on the host first
-    (``contact.sized_config``); the caller should check ``contact.overflowed(final_state)``.
+    (``contact.sized_config``); the caller should check ``contact_buffers.overflowed(final_state)``.
     """
     if config.contact and not isinstance(scene.area, jax.core.Tracer):
         config = contact.sized_config(config, scene)

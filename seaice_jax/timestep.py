@@ -142,7 +142,10 @@ def stable_timestep(scene, params, forcing: Forcing | None = None, config: Confi
     forcing = forcing or Forcing()
     config = config or Config.for_scene(scene, forcing)
     dtype = jnp.float64 if jax.config.read("jax_enable_x64") else jnp.float32
-    cfg = config.replace(precision="float64" if dtype == jnp.float64 else "float32", fracture=False)
+    # the linearisation leaves out fracture (no bond breaks in a probe) and contact: contact has
+    # its own bound from its stiffness (contact.stable_dt, below), and tracing the narrow phase
+    # through jvp / vmap made this estimate compile for minutes on small scenes
+    cfg = config.replace(precision="float64" if dtype == jnp.float64 else "float32", fracture=False, contact=False)
     sc = scene.astype(dtype)
     prm = params.astype(dtype)
     frc = forcing.astype(dtype)
@@ -195,10 +198,10 @@ def stable_timestep(scene, params, forcing: Forcing | None = None, config: Confi
             zeta = max(0.0, float(jnp.sum(phi * jax.jit(c_mv)(phi))) / (float(jnp.sum(phi * phi)) * 2.0 * omega_max))
     dt_elastic = critical_h(zeta) / omega_max if omega_max > 0 else math.inf
     dt_contact = math.inf
-    if cfg.contact and nf:
+    if config.contact and nf:
         # contacts are not active in the reference configuration: the contact term states its own
         # limit from its stiffness (contact.stable_dt)
-        dt_contact = float(contact.stable_dt(params, scene, cfg))
+        dt_contact = float(contact.stable_dt(params, scene, config))
     dt_max = min(dt_elastic, dt_drag, dt_contact)
     return TimestepEstimate(dt_max=dt_max, omega_max=omega_max, zeta=zeta, dt_elastic=dt_elastic, dt_drag=dt_drag,
                             dt_contact=dt_contact)

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 import seaice_jax as sj
-from seaice_jax import contact, overlap, partition
+from seaice_jax import contact, contact_buffers, overlap, partition
 from seaice_jax.rollout import make_prime
 from seaice_jax.step import make_context, prepare
 
@@ -50,7 +50,7 @@ def evolve(cfg, params, scene, forcing, dt, n_chunks, state=None, frames=None):
     out = [st]
     for _ in range(n_chunks):
         st, fr = chunk(st, p, d, f, dt)
-        assert not contact.overflowed(st), contact.describe_flags(int(st.extra["contact"].flags))
+        assert not contact_buffers.overflowed(st), contact_buffers.describe_flags(int(st.extra["contact"].flags))
         assert int(st.bad_step) < 0
         out.append(st)
         if frames is not None:
@@ -344,7 +344,7 @@ def test_gradients_match_finite_differences():
     (_, st), g = vg(x0)
     ps = pair_state(st)
     live = ps["f_n"] > 0
-    assert not contact.overflowed(st)
+    assert not contact_buffers.overflowed(st)
     assert live.sum() == 1 and np.all(ps["ridged"] == 0) and len(ps["f_n"]) == 2  # one contact, one empty pair
     assert abs(ps["f_t"][live][0]) > 0 and abs(ps["f_t"][live][0]) < params.mu_r * ps["f_n"][live][0]
     assert np.all(np.isfinite(g))

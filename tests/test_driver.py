@@ -135,3 +135,20 @@ def test_an_interrupt_finishes_the_chunk_and_keeps_the_output(whole, tmp_path):
     rest = driver.restart(out, 1, forcing=forcing, out=tmp_path / "rest.nc", progress=False)
     assert rest.times[0] == whole.times[1] and rest.times[-1] == whole.times[-1]
     np.testing.assert_array_equal(rest.positions, whole.positions[1:])
+
+
+def test_vary_options_make_the_members_and_name_bad_parts():
+    from seaice_jax.cli.ensemble import parse_vary
+
+    m = parse_vary(["c_min,c_max=32e3:48e3,40e3:56e3,48e3:64e3"])
+    assert m == [{"c_min": 32e3, "c_max": 48e3}, {"c_min": 40e3, "c_max": 56e3}, {"c_min": 48e3, "c_max": 64e3}]
+    assert len(parse_vary(["c_min,c_max=32e3:48e3,40e3:56e3", "E_b=4e8,6e8,8e8"])) == 6  # a product
+    assert parse_vary([]) == [{}]
+    with pytest.raises(ConfigError, match=r"unknown Params field\(s\) \['c_mni'\]"):
+        parse_vary(["c_mni=1,2"])
+    with pytest.raises(ConfigError, match="has 1 value"):
+        parse_vary(["c_min,c_max=32e3,40e3"])
+    with pytest.raises(ConfigError, match="not a number"):
+        parse_vary(["E_b=4e8,big"])
+    with pytest.raises(ConfigError, match="expected NAMES=VALUES"):
+        parse_vary(["E_b"])

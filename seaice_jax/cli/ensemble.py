@@ -24,7 +24,7 @@ import jax
 import numpy as np
 
 from .. import runconfig
-from ..driver import cohesion_draws, run_ensemble
+from ..driver import cohesion_draws, largest_batch, run_ensemble
 from ..errors import ConfigError, DivergenceError, RunInterrupted
 from ..io import check_output_path
 from ..params import Params
@@ -48,6 +48,8 @@ def add_ensemble_parser(sub):
     p.add_argument("--frames-per-chunk", type=int, help="frames per compiled chunk (default: the config's)")
     p.add_argument("--quiet", action="store_true", help="no progress line")
     p.add_argument("--summary-json", help="also write the run summary to this JSON file")
+    p.add_argument("--memory-budget", type=float, metavar="GIB", help="report the largest batch whose compiled "
+                   "program fits this memory [GiB] (from the measured bytes per member)")
     p.set_defaults(func=ensemble_command)
     return p
 
@@ -143,7 +145,11 @@ def ensemble_command(args) -> int:
         "run_wall_s": round(s["wall_s"], 3), "total_wall_s": round(time.perf_counter() - t0, 3),
         "aggregate_particle_steps_per_s": float(f"{s['particle_steps_per_s']:.4g}"),
         "broken_bonds": [int(np.sum(active & ~t.bond_intact[-1])) for t in trajs],
+        "program_mib_per_member": None if s["program_bytes_per_member"] is None
+        else round(s["program_bytes_per_member"] / 2**20, 3),
     }
+    if args.memory_budget is not None and s["program_bytes_per_member"]:
+        summary["largest_batch_in_budget"] = largest_batch(s["program_bytes_per_member"], args.memory_budget * 2**30)
     print("summary:", file=sys.stderr)
     for k, v in summary.items():
         print(f"  {k:30s} {v}", file=sys.stderr)
