@@ -85,8 +85,10 @@ def test_contact_ensemble_members_equal_their_single_runs(whole):
     for m, p in enumerate(members):
         single = whole if m == 1 else sj.run(sheet, p, forcing, dt=0.25, progress=False, **kw)
         np.testing.assert_array_equal(single.bond_intact, trajs[m].bond_intact)
-        np.testing.assert_allclose(trajs[m].positions, single.positions, rtol=0, atol=1e-6)
-        np.testing.assert_allclose(trajs[m].velocities, single.velocities, rtol=0, atol=1e-10)
+        # measured 2026-12-19: largest differences 9.1e-12 m and 7.7e-14 m/s (member 0; members 1
+        # and 2 have bitwise-equal positions); the bounds leave about 100x for other CPUs
+        np.testing.assert_allclose(trajs[m].positions, single.positions, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(trajs[m].velocities, single.velocities, rtol=0, atol=1e-11)
 
 
 def test_ensemble_output_has_a_member_dimension_and_restarts(tmp_path):
