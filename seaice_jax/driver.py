@@ -426,6 +426,7 @@ def drive(plan: Plan, scene: Scene, params: Sequence[Params], forcing: Forcing, 
     real_bonds = np.asarray(scene_np.bond_active)
     t_run0 = t_ckpt = _time.perf_counter()
     steps_done, grown, stopped_early = 0, 0, False
+    host_s = 0.0  # wall seconds on the host after the chunks: frames fetched, floes labelled, output written
     good_state = state  # the last state that finished a chunk without diverging
     chunk_log = []  # per chunk: simulated time, wall seconds since the start, steps, broken bonds
     interrupted = None
@@ -445,7 +446,10 @@ def drive(plan: Plan, scene: Scene, params: Sequence[Params], forcing: Forcing, 
                     compiled, chunk_fn = compile_chunk(config, saved)
                     grown += 1
                     state, frames = compiled(saved, d_params, d_scene, d_forcing, d_dt)
+                jax.block_until_ready((state, frames))  # so that the host time below is the host's
+                t_h0 = _time.perf_counter()
                 frames = _with_floe_ids(_host_frames(frames, nb), scene_np, nb)
+                host_s += _time.perf_counter() - t_h0
                 bad = np.atleast_1d(np.asarray(state.bad_step))
                 if np.any(bad >= 0):
                     m = int(np.argmin(np.where(bad >= 0, bad, np.iinfo(np.int64).max)))
@@ -462,8 +466,10 @@ def drive(plan: Plan, scene: Scene, params: Sequence[Params], forcing: Forcing, 
                                       params, config, writer)
                 steps_done += config.frames_per_chunk * config.steps_per_frame
                 good_state = state
+                t_h0 = _time.perf_counter()
                 if writer is not None:
                     writer.append(frames, config)
+                host_s += _time.perf_counter() - t_h0
                 frames = _drop_restart(frames)
                 if keep_frames:
                     kept.append(frames)
@@ -499,6 +505,7 @@ def drive(plan: Plan, scene: Scene, params: Sequence[Params], forcing: Forcing, 
         "chunks": chunk_log, "device": jax.devices()[0].device_kind, "physics": config.describe(),
         "members": nb or 1, "sharded_over": 1 if sharding is None else len(sharding.mesh.devices.ravel()),
         "buffer_growths": grown, "n_traces": chunk_fn_traces(chunk_fn),
+        "output_s": host_s, "steps_s": wall - host_s,
         "program_bytes": memory, "program_bytes_per_member": None if memory is None else memory / (nb or 1),
     }
     frames_list = kept if keep_frames else [kept[0], {k: v[-1:] for k, v in last.items()}]
