@@ -61,6 +61,10 @@ _FRAME = {
     "bond_intact": (("time", "bond"), "u1", "1", "intact beam bond"),
 }
 
+#: CF flag meanings of the 0/1 variables (static and per frame)
+_FLAGS = {"active": "padding real_particle", "fixed": "free fixed", "bond_active": "padding real_bond",
+          "bond_intact": "broken_or_padding intact"}
+
 _DIAG_UNITS = {
     # name: (dims after time, dtype, units, long_name)
     "damage": (("particle",), "i4", "1", "beam damage: number of broken bonds of the particle"),
@@ -83,10 +87,18 @@ def _write_static(ds, scene: Scene):
     ds.createDimension("particle", s.n_particles)
     ds.createDimension("bond", s.n_bonds)
     ds.createDimension("vertex", s.n_vertex_capacity)
+    for dim, n in (("particle", s.n_particles), ("bond", s.n_bonds)):  # index coordinates (xarray, CF)
+        var = ds.createVariable(dim, "i4", (dim,))
+        var.long_name = f"{dim} index"
+        var.units = "1"
+        var[:] = np.arange(n, dtype=np.int32)
     for name, (dims, dt, units, long_name, get) in _STATIC.items():
         var = ds.createVariable(name, dt, dims)
         var.units = units
         var.long_name = long_name
+        if name in _FLAGS:
+            var.flag_values = np.array([0, 1], np.uint8)
+            var.flag_meanings = _FLAGS[name]
         var[:] = np.asarray(get(s)).astype(dt)
     for k, v in s.provenance:
         ds.setncattr(f"scene_{k}", str(v))
@@ -256,6 +268,9 @@ class TrajectoryWriter:
             var = self.ds.createVariable(name, dt, self.lead + dims[1:], zlib=dt == "u1")
             var.units = units
             var.long_name = long_name
+            if name in _FLAGS:
+                var.flag_values = np.array([0, 1], np.uint8)
+                var.flag_meanings = _FLAGS[name]
         self.n = 0
         self.n_entries = 0
         self.x_ref = np.asarray(self.scene.x_ref, np.float64)
@@ -266,6 +281,7 @@ class TrajectoryWriter:
         ds.createDimension("member", nm)
         var = ds.createVariable("member", "i4", ("member",))
         var.long_name = "ensemble member"
+        var.units = "1"
         var[:] = np.arange(nm)
         ds.member_params_json = json.dumps(members["params"], sort_keys=True)
         from .params import Params
