@@ -28,6 +28,7 @@ from ..driver import cohesion_draws, largest_batch, run_ensemble
 from ..errors import ConfigError, DivergenceError, RunInterrupted
 from ..io import check_output_path
 from ..params import Params
+from .run import run_config
 
 
 def add_ensemble_parser(sub):
@@ -96,14 +97,7 @@ def ensemble_command(args) -> int:
         member_seeds.append(seed)
     if len(members) < 1:
         raise ConfigError("ensemble: no members")
-    precision = args.precision or spec.precision or "float64"
-    if precision == "float64":
-        jax.config.update("jax_enable_x64", True)  # the application (not the library) chooses
-    config = spec.config(precision)
-    if args.frames_per_chunk is not None:
-        if args.frames_per_chunk < 1:
-            raise ConfigError(f"--frames-per-chunk = {args.frames_per_chunk}: must be >= 1")
-        config = config.replace(frames_per_chunk=args.frames_per_chunk)
+    config = run_config(args, spec)
     hours = args.hours if args.hours is not None else spec.hours
     out = args.out
     if out is None and spec.out is not None:

@@ -70,6 +70,20 @@ def _vector(text: str) -> tuple[float, float]:
     return u, v
 
 
+def run_config(args, spec):
+    """The Config of a parsed run configuration under the CLI's ``--precision`` and
+    ``--frames-per-chunk`` (float64 is switched on here: the application, not the library, chooses)."""
+    precision = args.precision or spec.precision or "float64"
+    if precision == "float64":
+        jax.config.update("jax_enable_x64", True)
+    config = spec.config(precision)
+    if args.frames_per_chunk is not None:
+        if args.frames_per_chunk < 1:
+            raise ConfigError(f"--frames-per-chunk = {args.frames_per_chunk}: must be >= 1")
+        config = config.replace(frames_per_chunk=args.frames_per_chunk)
+    return config
+
+
 def run_command(args) -> int:
     """Run ``seaice-jax run`` from parsed arguments; returns the exit status (0 ok, 3 diverged,
     130 interrupted with the frames so far written)."""
@@ -81,14 +95,7 @@ def run_command(args) -> int:
         spec = runconfig.load(cfg_path)
         if args.wind is not None:
             spec.forcing = forcing_mod.Forcing(wind=forcing_mod.ramp(*args.wind, 24 * 3600.0), ocean=spec.forcing.ocean)
-    precision = args.precision or spec.precision or "float64"
-    if precision == "float64":
-        jax.config.update("jax_enable_x64", True)  # the application (not the library) chooses
-    config = spec.config(precision)
-    if args.frames_per_chunk is not None:
-        if args.frames_per_chunk < 1:
-            raise ConfigError(f"--frames-per-chunk = {args.frames_per_chunk}: must be >= 1")
-        config = config.replace(frames_per_chunk=args.frames_per_chunk)
+    config = run_config(args, spec)
     hours = args.hours if args.hours is not None else spec.hours
     dt = args.dt if args.dt is not None else spec.dt
     out = args.out if args.out is not None else spec.out
