@@ -1,5 +1,5 @@
-"""Figures and numbers of a channel or strait run: damage map, speed, floe size distribution, ice
-export through a gate, and velocity and stress profiles along transects.
+"""Figures and numbers of a run (a channel, a strait, any scene): damage map, speed, floe size
+distribution, ice export through a gate, and velocity and stress profiles along transects.
 
     python experiments/analyze.py experiments/channel/channel_run.nc --preset channel
     python experiments/analyze.py RUN.nc --gate 0,80e3,0,-1 --across 10e3,100e3,130e3,100e3 \
@@ -73,51 +73,60 @@ def analyze(path, gate, across, along, out=None, frame=-1):
     else:
         s_y, sig = None, None
 
-    fig, ax = plt.subplots(2, 3, figsize=(16, 10))
-    pc = plots.particles(ax[0, 0], sc, fr["positions"], fr["angles"], dmg, cmap="magma_r", vmin=0)
+    scene = plots.scene_label(tr, path)
+    when = plots.time_label(fr["time"])
+    free = np.asarray(sc.active) & ~np.asarray(sc.fixed)
+    fig, ax = plt.subplots(2, 3, figsize=(16, 10), layout="constrained")
+    fig.suptitle(f"{scene}: {when} (frame {frame % tr.n_frames} of 0-{tr.n_frames - 1}), {Path(path).name}")
+    lo, hi = plots.color_limits(dmg[free], "count")
+    pc = plots.particles(ax[0, 0], sc, fr["positions"], fr["angles"], dmg, cmap="magma_r", vmin=lo, vmax=hi)
     fig.colorbar(pc, ax=ax[0, 0], label="beam damage (broken bonds per particle)", shrink=0.8)
-    pc = plots.particles(ax[0, 1], sc, fr["positions"], fr["angles"], speed, cmap="viridis", vmin=0)
-    fig.colorbar(pc, ax=ax[0, 1], label="speed [m/s]", shrink=0.8)
+    lo, hi = plots.color_limits(speed[free], "positive", plots.field_floor("speed"))
+    pc = plots.particles(ax[0, 1], sc, fr["positions"], fr["angles"], speed, cmap="viridis", vmin=lo, vmax=hi)
+    plots.plain_colorbar(fig.colorbar(pc, ax=ax[0, 1], label="speed [m/s]", shrink=0.8))
     for a in ax[0, :2]:
         a.plot(np.array([gate[0] - 200 * KM * gate[3], gate[0] + 200 * KM * gate[3]]) / KM,
                np.array([gate[1] + 200 * KM * gate[2], gate[1] - 200 * KM * gate[2]]) / KM, "c--", lw=1)
         a.plot([across[0] / KM, across[2] / KM], [across[1] / KM, across[3] / KM], "r-", lw=1)
         a.plot([along[0] / KM, along[2] / KM], [along[1] / KM, along[3] / KM], "b:", lw=1)
-    ax[0, 0].set_title(f"damage at t = {fr['time'] / 3600:.1f} h (gate --, transects - and :)")
-    ax[0, 1].set_title("speed")
+    ax[0, 0].set_title(f"damage at {when}\n(gate --, transects - and :)")
+    ax[0, 1].set_title(f"speed at {when}" + (" (uniform)" if plots.is_uniform(speed[free], 1e-6) else ""))
 
     a = ax[0, 2]
     if len(areas) > 1:
         a.loglog(sizes / KM, counts, "k.-", ms=3)
     a.set_xlabel("floe size 2 sqrt(A / pi) [km]")
     a.set_ylabel("number of floes of at least that size")
-    a.set_title(f"floe size distribution: {len(areas)} floes")
+    a.set_title(f"floe sizes at {when}: {len(areas)} floes")
 
     a = ax[1, 0]
     a.plot(tr.times / 3600, export_kg / 1e9, "k-")
     a.set_xlabel("time [h]")
     a.set_ylabel("ice exported through the gate [Mt]")
-    a.set_title("ice mass export")
+    a.set_title("ice mass export through the gate")
 
     a = ax[1, 1]
     a.plot(s_x / KM, v_x[:, 0], "r.-", label="u (along the transect's x)")
     a.plot(s_x / KM, v_x[:, 1], "b.-", label="v")
-    a.set_xlabel("distance along the cross-channel transect [km]")
+    a.set_xlabel("distance along the cross transect (-) [km]")
     a.set_ylabel("velocity [m/s]")
     a.legend()
-    a.set_title("velocity profile across the channel")
+    a.set_title(f"velocity profile across the ice at {when}")
 
     a = ax[1, 2]
     if has_stress:
+        # stresses below a millionth of the tensile cut-off are round-off of a zero stress
+        floor = plots.field_floor("sigma_1", tr.params) * 1e3
+        sig = np.where(np.abs(sig) < floor, 0.0, sig)
         a.plot(s_y / KM, sig[:, 0] / 1e3, "r.-", label="sigma_1")
         a.plot(s_y / KM, sig[:, 1] / 1e3, "b.-", label="sigma_2")
         a.legend()
-    a.set_xlabel("distance along the centre line, upstream to downstream [km]")
+        a.ticklabel_format(axis="y", useOffset=False)
+    a.set_xlabel("distance along the along transect (:) [km]")
     a.set_ylabel("principal stress [kPa] (tension positive)")
-    a.set_title("stress profile")
-    fig.tight_layout()
+    a.set_title(f"stress profile at {when}")
     out = Path(out) if out else Path(path).with_name(Path(path).stem + "_results.png")
-    fig.savefig(out, dpi=110)
+    fig.savefig(out, dpi=110, bbox_inches="tight")
     plt.close(fig)
 
     bonds = np.asarray(sc.bond_active)

@@ -107,6 +107,19 @@ class Config:
     contact_rebuild_steps: int = 0
 
     def __post_init__(self):
+        for f in dataclasses.fields(self):  # a string where a switch or a number is expected is an error
+            v, kind = getattr(self, f.name), type(f.default)
+            if kind is bool and not isinstance(v, (bool, np.bool_)):
+                raise ConfigError(f"config.{f.name} = {v!r}: expected true or false")
+            if kind is int and (isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, np.integer))):
+                raise ConfigError(f"config.{f.name} = {v!r}: expected an integer")
+            if kind is float and (isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, float, np.integer,
+                                                                                         np.floating))):
+                raise ConfigError(f"config.{f.name} = {v!r}: expected a number")
+            if kind is float and not np.isfinite(v):
+                raise ConfigError(f"config.{f.name} = {v!r}: must be finite")
+            if f.name.startswith("contact_") and v < 0:
+                raise ConfigError(f"config.{f.name} = {v!r}: must be >= 0 (0: chosen from the scene)")
         if self.precision not in PRECISIONS:
             raise ConfigError(f"config.precision = {self.precision!r}: expected one of {PRECISIONS}")
         if self.integrator not in INTEGRATORS:

@@ -156,6 +156,8 @@ def prepare(scene: Scene, params: Sequence[Params], forcing: Forcing, config: Co
     it unless ``force``).  Raises :class:`ConfigError` or :class:`TimestepError` naming the value.
     """
     duration = _positive("duration", duration)
+    if output_interval is not None:  # checked before the estimate (which compiles)
+        output_interval = _positive("output_interval", output_interval)
     if not (isinstance(dt_fraction, (int, float)) and 0 < dt_fraction <= 1):
         raise ConfigError(f"dt_fraction = {dt_fraction!r}: must be in (0, 1] (a fraction of the stable estimate)")
     if dt is not None:
@@ -196,9 +198,40 @@ def _tree_member(tree, m: int):
     return jax.tree_util.tree_map(lambda x: x[m], tree)
 
 
+def _fetch(tree):
+    """Device -> host numpy.  In a multi-process run (``jax.distributed``) the members live on the
+    devices of every process: an all-gather brings all of them to each process."""
+    if jax.process_count() > 1 and any(isinstance(x, jax.Array) and not x.is_fully_addressable
+                                       for x in jax.tree_util.tree_leaves(tree)):
+        from jax.experimental import multihost_utils
+
+        return jax.tree_util.tree_map(np.asarray, multihost_utils.process_allgather(tree, tiled=True))
+    return jax.device_get(tree)
+
+
+def _member_sharding(devices, multi: bool):
+    """The sharding of the member axis over ``devices`` and a function that places a pytree with
+    it (``axes``: a pytree prefix of 0 (sharded over members) / None (replicated); default all 0).
+    In a multi-process run the values are this process's host copies (the same on every process)."""
+    mesh = jax.sharding.Mesh(np.array(devices), ("member",))
+    sharded = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("member"))
+    replicated = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec())
+
+    def place(tree, axes=0):
+        if axes is None or axes == 0:
+            sh = sharded if axes == 0 else replicated
+            return jax.tree_util.tree_map(lambda x: jax.device_put(np.asarray(x) if multi else x, sh), tree)
+        shardings = jax.tree_util.tree_map(lambda a: sharded if a == 0 else replicated, axes,
+                                           is_leaf=lambda a: a is None)
+        return jax.tree_util.tree_map(lambda sh, x: jax.device_put(np.asarray(x) if multi else x, sh),
+                                      shardings, tree, is_leaf=lambda a: a is None)
+
+    return sharded, place
+
+
 def _host_frames(frames, members: int | None) -> dict:
     """Device frames -> host numpy, time first: ``[F, ...]`` or ``[F, M, ...]`` for an ensemble."""
-    host = jax.device_get(frames)
+    host = _fetch(frames)
     if members is None:
         return {k: np.asarray(v) for k, v in host.items()}
     return {k: np.swapaxes(np.asarray(v), 0, 1) for k, v in host.items()}
@@ -232,9 +265,10 @@ class _Interrupts:
     in flight (it is finished, written and checkpointed); a second Ctrl-C stops at once.  Outside
     the main thread (where Python allows no handlers) the default behaviour stays."""
 
-    def __init__(self, say: Callable[[str], None]):
+    def __init__(self, say: Callable[[str], None], what: str = "the chunk in flight"):
         self.requested = None
         self.say = say
+        self.what = what
         self._old = {}
 
     def __enter__(self):
@@ -247,7 +281,7 @@ class _Interrupts:
         if self.requested is not None and signum == signal.SIGINT:
             raise KeyboardInterrupt
         self.requested = signal.Signals(signum).name
-        print(f"\nseaice_jax: {self.requested} received: finishing the chunk in flight, then writing and stopping "
+        print(f"\nseaice_jax: {self.requested} received: finishing {self.what}, then writing and stopping "
               "(Ctrl-C again to stop at once)", file=sys.stderr, flush=True)
 
     def __exit__(self, *exc):
@@ -319,7 +353,8 @@ def drive(plan: Plan, scene: Scene, params: Sequence[Params], forcing: Forcing, 
           primed: bool = False, writer=None, keep_frames: bool = True, show: bool = False,
           checkpoint: str | Path | None = None, checkpoint_every_s: float = 600.0,
           on_chunk: Callable[[dict], bool] | None = None, devices=None, resume_hint: str | None = None,
-          cohesion_u=None, say: Callable[[str], None] = lambda s: None) -> Outcome:
+          cohesion_u=None, restart_fields: bool | None = None,
+          say: Callable[[str], None] = lambda s: None) -> Outcome:
     """The chunk loop, for a single run (``plan.members is None``) or an ensemble.
 
     Args:
@@ -340,6 +375,8 @@ def drive(plan: Plan, scene: Scene, params: Sequence[Params], forcing: Forcing, 
       resume_hint: the command that continues the run, printed when it is interrupted.
       cohesion_u: per-member uniform draws of the per-particle cohesion ``[M, N]`` (an ensemble
         over the seed of the draw; default: the scene's draw for every member).
+      restart_fields: observe the restart fields of every frame (default: when there is a writer;
+        under ``jax.distributed`` every process must compile the same program, so the caller says).
 
     Raises:
       DivergenceError (with ``step``, ``time``, ``particle``, ``member`` and the frames before it);
@@ -376,15 +413,23 @@ def drive(plan: Plan, scene: Scene, params: Sequence[Params], forcing: Forcing, 
         state = prepare_state(config, state, d_scene)
 
     sharding = None
+    multi = jax.process_count() > 1  # jax.distributed: the devices of every process
+    host_scene = d_scene  # this process's copy, for host-side work (buffer resizing)
     if batched:
-        devices = list(devices) if devices is not None else jax.local_devices()
+        devices = list(devices) if devices is not None else jax.devices()
         if len(devices) > 1 and nb % len(devices) == 0:
-            mesh = jax.sharding.Mesh(np.array(devices), ("member",))
-            sharding = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("member"))
-            d_params = jax.device_put(d_params, sharding)
-            state = jax.device_put(state, sharding)
+            sharding, place = _member_sharding(devices, multi)
+            d_params, state = place(d_params), place(state)
+            if multi:  # every input of the program must be a global array: the shared ones replicated
+                d_scene = place(d_scene, scene_axes)
+                d_forcing, d_dt = place(d_forcing, None), place(d_dt, None)
+        elif multi:
+            raise ConfigError(f"a multi-process ensemble of {nb} members over {len(devices)} devices: the members "
+                              f"must divide evenly over the devices of all processes")
+    elif multi:
+        raise ConfigError("a single run under jax.distributed: run an ensemble (members shard over the processes)")
 
-    restart = writer is not None
+    restart = writer is not None if restart_fields is None else bool(restart_fields)
 
     def compile_chunk(cfg, st):
         raw = make_chunk(cfg, restart=restart)
@@ -392,13 +437,22 @@ def drive(plan: Plan, scene: Scene, params: Sequence[Params], forcing: Forcing, 
         return jax.jit(fn).lower(st, d_params, d_scene, d_forcing, d_dt).compile(), raw
 
     t_c0 = _time.perf_counter()
-    compiled, chunk_fn = compile_chunk(config, state)
-    if config.integrator == "verlet" and not primed:
-        pf = make_prime(config)
-        state = jax.jit(jax.vmap(pf, in_axes=(0, 0, scene_axes, None, None)) if batched else pf)(
-            state, d_params, d_scene, d_forcing, d_dt)
-    jax.block_until_ready(state)
+    # Ctrl-C during compilation: XLA finishes compiling (it cannot be stopped safely from Python),
+    # then the run stops cleanly before its first step
+    with _Interrupts(say, "the compilation") as irq_compile:
+        compiled, chunk_fn = compile_chunk(config, state)
+        if config.integrator == "verlet" and not primed:
+            pf = make_prime(config)
+            state = jax.jit(jax.vmap(pf, in_axes=(0, 0, scene_axes, None, None)) if batched else pf)(
+                state, d_params, d_scene, d_forcing, d_dt)
+        jax.block_until_ready(state)
     compile_s = _time.perf_counter() - t_c0
+    if irq_compile.requested is not None:
+        if writer is not None:
+            writer.close()
+        hint = f"; start it again with: {resume_hint}" if resume_hint else ""
+        raise RunInterrupted(f"run interrupted ({irq_compile.requested}) during compilation, before its first "
+                             f"step: nothing was run{hint}", outcome=None)
     memory = _program_bytes(compiled)
     mem_txt = "" if memory is None else (f"; XLA buffers {memory / 2**20:.1f} MiB" +
                                          ("" if not batched else f", {memory / nb / 2**20:.2f} MiB per member"))
@@ -416,7 +470,7 @@ def drive(plan: Plan, scene: Scene, params: Sequence[Params], forcing: Forcing, 
     last = kept[0]
 
     n_active = scene.n_active * (nb or 1)
-    t_start = float(np.max(np.asarray(state.time)))
+    t_start = float(np.max(_fetch(state.time)))
     t_end = t_start + plan.n_frames * config.steps_per_frame * dt
     schedule = {"dt": dt, "dt_estimate": plan.dt_estimate, "output_interval": config.steps_per_frame * dt,
                 "t_end": t_end, "out": None if writer is None else str(writer.path)}
@@ -435,22 +489,26 @@ def drive(plan: Plan, scene: Scene, params: Sequence[Params], forcing: Forcing, 
             for _ in range(plan.n_chunks):
                 saved = state
                 state, frames = compiled(state, d_params, d_scene, d_forcing, d_dt)
-                while config.contact and contact_buffers.overflowed(state):
+                h_state = _fetch(state) if multi else state  # what the host reads of the state
+                while config.contact and contact_buffers.overflowed(h_state):
                     # a capacity change is a deliberate host-side reallocation and recompilation;
                     # grow() takes the largest need over the members, so all of them fit
-                    config = contact_buffers.grow(config, state)
-                    print(f"seaice_jax: a contact buffer overflowed at t = {float(np.max(saved.time)):.6g} s; redoing "
-                          f"the chunk with capacity {config.contact_capacity} pairs, skin {config.contact_skin:.4g} m",
-                          file=sys.stderr)
-                    saved = contact_buffers.resize_history(config, saved, d_scene)
+                    config = contact_buffers.grow(config, h_state)
+                    print(f"seaice_jax: a contact buffer overflowed at t = {float(np.max(_fetch(saved.time))):.6g} s; "
+                          f"redoing the chunk with capacity {config.contact_capacity} pairs, skin "
+                          f"{config.contact_skin:.4g} m", file=sys.stderr)
+                    saved = contact_buffers.resize_history(config, _fetch(saved) if multi else saved, host_scene)
+                    if multi:
+                        saved = place(saved)
                     compiled, chunk_fn = compile_chunk(config, saved)
                     grown += 1
                     state, frames = compiled(saved, d_params, d_scene, d_forcing, d_dt)
+                    h_state = _fetch(state) if multi else state
                 jax.block_until_ready((state, frames))  # so that the host time below is the host's
                 t_h0 = _time.perf_counter()
                 frames = _with_floe_ids(_host_frames(frames, nb), scene_np, nb)
                 host_s += _time.perf_counter() - t_h0
-                bad = np.atleast_1d(np.asarray(state.bad_step))
+                bad = np.atleast_1d(np.asarray(h_state.bad_step))
                 if np.any(bad >= 0):
                     m = int(np.argmin(np.where(bad >= 0, bad, np.iinfo(np.int64).max)))
                     bad_step = int(bad[m])
@@ -461,11 +519,11 @@ def drive(plan: Plan, scene: Scene, params: Sequence[Params], forcing: Forcing, 
                             writer.append(good, config)
                         kept.append(_drop_restart(good))
                         last = kept[-1]
-                    _raise_divergence(state, m if batched else None, bad_step, plan, scene_np, last,
+                    _raise_divergence(h_state, m if batched else None, bad_step, plan, scene_np, last,
                                       kept if keep_frames else [kept[0], {k: v[-1:] for k, v in last.items()}],
                                       params, config, writer)
                 steps_done += config.frames_per_chunk * config.steps_per_frame
-                good_state = state
+                good_state = h_state
                 t_h0 = _time.perf_counter()
                 if writer is not None:
                     writer.append(frames, config)
@@ -475,7 +533,7 @@ def drive(plan: Plan, scene: Scene, params: Sequence[Params], forcing: Forcing, 
                     kept.append(frames)
                 last = frames
                 if checkpoint is not None and _time.perf_counter() - t_ckpt >= checkpoint_every_s:
-                    ckpt.save(checkpoint, state, config, schedule)
+                    ckpt.save(checkpoint, h_state, config, schedule)
                     t_ckpt = _time.perf_counter()
                 elapsed = _time.perf_counter() - t_run0
                 n_broken = int(np.sum(real_bonds & ~frames["bond_intact"][-1]))
@@ -509,9 +567,9 @@ def drive(plan: Plan, scene: Scene, params: Sequence[Params], forcing: Forcing, 
         "program_bytes": memory, "program_bytes_per_member": None if memory is None else memory / (nb or 1),
     }
     frames_list = kept if keep_frames else [kept[0], {k: v[-1:] for k, v in last.items()}]
-    out = Outcome(state=state, frames=frames_list, plan=plan, stats=stats, stopped_early=stopped_early)
+    out = Outcome(state=_fetch(state) if multi else state, frames=frames_list, plan=plan, stats=stats, stopped_early=stopped_early)
     if interrupted is not None:
-        t_now = float(np.max(np.asarray(state.time)))
+        t_now = float(np.max(_fetch(state.time)))
         where = "" if writer is None else f"; the frames so far are in {writer.path}"
         hint = f"; continue with: {resume_hint}" if resume_hint else ""
         raise RunInterrupted(f"run interrupted ({interrupted}) at t = {t_now:.6g} s = {t_now / 3600:.4g} h after "
@@ -556,7 +614,9 @@ def _raise_divergence(state, member, bad_step, plan, scene_np, last, frames_list
     xy = np.asarray(scene_np.x_ref[p]) + np.asarray(u_last[p], np.float64)
     traj = frames_to_trajectory([_member_frames(f, member) for f in frames_list], scene_np,
                                 params[member or 0].to_dict(), json_dict(config))
-    where = f"; the {traj.n_frames} frames up to t = {traj.times[-1]:.6g} s are kept"
+    # the frames kept: in the output file all of them (in memory perhaps only the first and last)
+    kept = traj.n_frames if writer is None else int(writer.n)
+    where = f"; the {kept} frames up to t = {traj.times[-1]:.6g} s are kept"
     if writer is not None:
         where += f" in {writer.path}"
     who = "" if member is None else f"ensemble member {member}: "
@@ -655,7 +715,7 @@ def run(
                     show=show, checkpoint=checkpoint, checkpoint_every_s=checkpoint_every_s,
                     resume_hint=resume_hint or _default_hint(out), say=say)
     except RunInterrupted as e:
-        e.trajectory = _trajectories(e.outcome, scene, [params])[0]
+        e.trajectory = None if e.outcome is None else _trajectories(e.outcome, scene, [params])[0]
         raise
     return _trajectories(res, scene, [params])[0]
 
@@ -699,8 +759,11 @@ def run_ensemble(
         primed: as :func:`run`.
       state: initial states with a leading member axis (e.g. from :func:`restart_state` on an
         ensemble's output), or one state for all, or None (at rest).
-      devices: shard the members over these devices (default: all local devices when the batch
-        size is a multiple of their number, else one device).
+      devices: shard the members over these devices (default: all devices -- those of every process
+        under ``jax.distributed`` -- when the batch size is a multiple of their number, else one
+        device).  Multi-host: call ``jax.distributed.initialize(...)`` in every process, then this
+        function with the same arguments in every process; each process steps its share of the
+        members, every process gets all the trajectories back, and process 0 writes ``out``.
       out: netCDF file with a ``member`` dimension (every frame variable ``[time, member, ...]``)
         and one variable per varied Params field.
       varied: ``{name: [value per member]}`` written to the output (default: the Params fields
@@ -718,22 +781,26 @@ def run_ensemble(
     nb = len(params)
     forcing = forcing or Forcing()
     config = config or Config.for_scene(scene, forcing)
-    if out is not None:
+    if out is not None and jax.process_index() == 0:
         io.check_output_path(out, overwrite)
     if state is not None:
         _check_state_shapes(scene, state, nb if np.ndim(state.u) == 3 else None)
-    show = bool(progress) if progress is not None else (sys.stderr.isatty() or out is not None)
+    show = (bool(progress) if progress is not None else (sys.stderr.isatty() or out is not None)) \
+        and jax.process_index() == 0
     say = _stage_printer(show)
     plan = prepare(scene, params, forcing, config, duration=duration, dt=dt,
                    output_interval=output_interval or duration / 24.0, dt_fraction=dt_fraction, force=force,
                    members=nb, say=say)
-    writer = _writer(out, scene, plan, params, forcing, metadata, overwrite, varied=varied, cohesion_u=cohesion_u)
+    # under jax.distributed every process runs this function on the same inputs; the first one writes
+    lead = jax.process_index() == 0
+    writer = _writer(out if lead else None, scene, plan, params, forcing, metadata, overwrite, varied=varied,
+                     cohesion_u=cohesion_u)
     try:
         res = drive(plan, scene, params, forcing, state, primed=primed, writer=writer, keep_frames=keep_frames,
                     show=show, devices=devices, resume_hint=resume_hint or _default_hint(out),
-                    cohesion_u=cohesion_u, say=say)
+                    cohesion_u=cohesion_u, restart_fields=out is not None, say=say)
     except RunInterrupted as e:
-        e.trajectories = _trajectories(e.outcome, scene, params)
+        e.trajectories = None if e.outcome is None else _trajectories(e.outcome, scene, params)
         raise
     stats = dict(res.stats)
     stats["member_particle_steps_per_s"] = stats["particle_steps_per_s"]

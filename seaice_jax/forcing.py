@@ -80,9 +80,16 @@ def no_field() -> Field:
     return Field("none")
 
 
+def _components(u, v, what: str) -> np.ndarray:
+    for name, c in (("u", u), ("v", v)):
+        if isinstance(c, (str, bytes, bool, np.bool_)) or np.ndim(c) != 0:
+            raise ConfigError(f"{what}: {name} = {c!r}: expected a number [m/s]")
+    return np.array([u, v], dtype=np.float64)
+
+
 def constant(u: float, v: float) -> Field:
     """A uniform, steady velocity ``(u, v)`` [m/s]."""
-    vel = np.array([u, v], dtype=np.float64)
+    vel = _components(u, v, "constant field")
     if not np.all(np.isfinite(vel)):
         raise ConfigError(f"constant field: velocity {vel.tolist()} must be finite")
     return Field("constant", velocity=vel)
@@ -91,11 +98,11 @@ def constant(u: float, v: float) -> Field:
 def ramp(u: float, v: float, duration: float = 86400.0) -> Field:
     """Velocity rising linearly from 0 at ``t = 0`` to ``(u, v)`` [m/s] at ``t = duration`` [s],
     then held.  The paper's storm is ``ramp(0, -22, 24 * 3600)``."""
-    vel = np.array([u, v], dtype=np.float64)
+    vel = _components(u, v, "ramp field")
     if not np.all(np.isfinite(vel)):
         raise ConfigError(f"ramp field: velocity {vel.tolist()} must be finite")
-    if not duration > 0:
-        raise ConfigError(f"ramp field: duration = {duration!r} must be > 0 [s]")
+    if isinstance(duration, (str, bytes, bool)) or not (duration > 0 and np.isfinite(duration)):
+        raise ConfigError(f"ramp field: duration = {duration!r}: must be a finite number > 0 [s]")
     return Field("ramp", velocity=vel, ramp_time=np.float64(duration))
 
 
@@ -116,6 +123,8 @@ def from_netcdf(path: str | Path, u: str = "u", v: str = "v", time: str = "time"
     import netCDF4
 
     path = Path(path)
+    if path.is_dir():
+        raise ConfigError(f"forcing file {str(path)!r}: is a directory, expected a netCDF file")
     if not path.is_file():
         raise ConfigError(f"forcing file {str(path)!r} does not exist")
     try:

@@ -1,12 +1,35 @@
 """netCDF4 input and output: scenes, streamed trajectories, restarts.
 
-One file per run, CF-style (``Conventions = "CF-1.8"``): dimensions ``time`` (unlimited),
-``particle``, ``bond``, ``vertex``; the static geometry once; per frame ``x``, ``y`` (absolute
-centroid positions, float64), ``theta``, ``u``, ``v`` (velocity components), ``omega``,
-``bond_intact`` and the diagnostics of the traced terms (``damage``, ...).  Every variable has
-``units`` and ``long_name``; the global attributes hold every parameter (``param_<name>`` and the
-whole table as ``params_toml``), the Config (``config_json``), the package version, the scene's
-provenance (``scene_<key>``) and the command line (``history``).
+One file per run, following the CF conventions (``Conventions = "CF-1.11"``: the netCDF-4 types
+``ubyte``, ``int64`` and ``string`` it uses need CF >= 1.9; checked with the IOOS compliance checker's
+``cf:1.11`` suite, ``tests/test_cf.py``): dimensions ``time`` (unlimited), ``particle``, ``bond``,
+``vertex`` (each with an index coordinate variable; ``member`` too for an ensemble); the static
+geometry once; per frame ``x``, ``y`` (absolute centroid positions, float64), ``theta``, ``u``, ``v``
+(velocity components), ``omega``, ``bond_intact`` and the diagnostics of the traced terms
+(``damage``, ...).  Every variable has ``units`` and ``long_name``, a ``standard_name`` where the CF
+table has one (``time``, ``sea_ice_x_velocity``, ...), the 0/1 variables ``flag_values`` /
+``flag_meanings``; the global attributes hold every parameter (``param_<name>`` and the whole table
+as ``params_toml``), the Config (``config_json``), the package version, the scene's provenance
+(``scene_<key>``) and the command line (``history``).
+
+Time: ``time`` is in ``seconds since <reference date>``, where the reference date is the start of
+the run (t = 0; a restarted segment continues its run's clock).  The reference date is the
+``start_time`` given in the run's metadata or the scene's provenance (an ISO 8601 date-time, UTC),
+else the scene's ``image_date`` (:func:`run_start`); without one it is the placeholder
+``1970-01-01 00:00:00`` (:data:`DEFAULT_EPOCH`), so that
+``xarray.open_dataset`` decodes ``time`` to datetimes whose offset from 1970-01-01 is the simulated
+time.  The readers here take the numbers as seconds from the start, and also read older files
+(``units = "s"``).
+
+CRS: when the scene's provenance has ``crs`` (any string ``pyproj.CRS`` accepts: the scene frame,
+:mod:`seaice_jax.scene.georef`) or ``crs_wkt``, the file gets a CF grid-mapping variable ``crs`` (its
+attributes from ``pyproj.CRS.to_cf()``; without pyproj, only ``crs_wkt`` / ``spatial_ref`` from a
+``crs_wkt``), and the positions (``x``, ``y``, ``x_ref``, ``y_ref``) get ``grid_mapping = "crs"``; the
+positions of a run's frames (``x_ref``, ``y_ref`` in a scene file) get the standard names
+``projection_x_coordinate`` / ``projection_y_coordinate``.  The scene's x, y are the CRS's
+coordinates, unless the provenance gives ``crs_origin`` = "X0 Y0", the projected coordinates of the
+scene's origin, which then shift the CRS's false easting / northing (needs pyproj).  Older Nares
+scene files (``crs_proj4`` and ``grid_lower_left_projected_m``, no ``crs``) are read the same way.
 
 A scene file (``seaice-jax init``) is the same without frames, so a run's output is also a valid
 scene, and any frame of an output can seed a restart (:func:`read_state`).
@@ -61,6 +84,16 @@ _FRAME = {
     "bond_intact": (("time", "bond"), "u1", "1", "intact beam bond"),
 }
 
+#: CF standard names (every one in the CF standard name table, version 93); the positions get
+#: projection_x/y_coordinate only with a CRS (see the module docstring)
+_STANDARD_NAMES = {"time": "time", "u": "sea_ice_x_velocity", "v": "sea_ice_y_velocity",
+                   "restart_dx": "sea_ice_x_displacement", "restart_dy": "sea_ice_y_displacement"}
+_POSITIONS = {"x": "projection_x_coordinate", "y": "projection_y_coordinate",
+              "x_ref": "projection_x_coordinate", "y_ref": "projection_y_coordinate"}
+
+#: reference date of ``time`` when no start date of the run is known (a placeholder: see the docstring)
+DEFAULT_EPOCH = "1970-01-01 00:00:00"
+
 #: CF flag meanings of the 0/1 variables (static and per frame)
 _FLAGS = {"active": "padding real_particle", "fixed": "free fixed", "bond_active": "padding real_bond",
           "bond_intact": "broken_or_padding intact"}
@@ -82,30 +115,170 @@ def _version() -> str:
     return __version__
 
 
-def _write_static(ds, scene: Scene):
+_TIME_FACTORS = {"s": 1.0, "sec": 1.0, "secs": 1.0, "second": 1.0, "seconds": 1.0, "min": 60.0,
+                 "minute": 60.0, "minutes": 60.0, "h": 3600.0, "hr": 3600.0, "hour": 3600.0, "hours": 3600.0,
+                 "d": 86400.0, "day": 86400.0, "days": 86400.0}
+
+
+def time_units(start: str | None = None) -> str:
+    """CF units of ``time``: ``seconds since`` the run's start date ``start`` (ISO 8601; naive
+    means UTC), or since :data:`DEFAULT_EPOCH` without one."""
+    if start is None or str(start).strip() == "":
+        return f"seconds since {DEFAULT_EPOCH}"
+    try:
+        d = datetime.datetime.fromisoformat(str(start).strip().replace("Z", "+00:00"))
+    except ValueError:
+        raise ConfigError(f"start_time = {start!r}: not an ISO 8601 date-time "
+                          "(e.g. 2003-06-26T00:00:00)") from None
+    if d.tzinfo is not None:
+        d = d.astimezone(datetime.timezone.utc).replace(tzinfo=None)
+    return f"seconds since {d.isoformat(sep=' ')}"
+
+
+def run_start(scene: Scene, meta: dict | None = None) -> tuple[str | None, str]:
+    """The run's start date (t = 0) and where it comes from: ``start_time`` of the metadata, else of
+    the scene's provenance, else the scene's ``image_date`` (the ice state at t = 0 is the image's;
+    its time of day unknown, taken as 00:00 UTC); ``(None, "")`` when none is known."""
+    prov = _prov(scene)
+    if (meta or {}).get("start_time"):
+        return str(meta["start_time"]), "the run's start_time"
+    if prov.get("start_time"):
+        return prov["start_time"], "the scene's start_time"
+    if prov.get("image_date"):
+        return prov["image_date"], "the date of the scene's image; time of day unknown, taken as 00:00 UTC"
+    return None, ""
+
+
+def _seconds(var) -> float:
+    """Seconds per unit of a time variable: ``seconds since ...`` (this version), ``s`` (older
+    files), or hours / days (with or without ``since``)."""
+    unit = str(getattr(var, "units", "s")).split(" since ")[0].strip().lower()
+    return _TIME_FACTORS.get(unit, 1.0)
+
+
+def _prov(s) -> dict:
+    return {str(k): str(v) for k, v in s.provenance}
+
+
+def _crs_of(prov: dict):
+    """``(attributes of the grid-mapping variable, whether the positions may point at it)``, or None
+    when the provenance names no CRS."""
+    text = prov.get("crs") or prov.get("crs_wkt")
+    origin = prov.get("crs_origin")
+    if not text and prov.get("crs_proj4"):  # older Nares scene files: the grid's CRS and its corner
+        text = prov["crs_proj4"]
+        origin = origin or prov.get("grid_lower_left_projected_m")
+    if not text:
+        return None
+    x0 = y0 = 0.0
+    if origin:
+        try:
+            x0, y0 = (float(t) for t in origin.replace(",", " ").split())
+        except ValueError:
+            raise ConfigError(f"scene provenance crs_origin = {origin!r}: expected 'X0 Y0' [m]") from None
+    try:
+        import pyproj
+    except ImportError:
+        wkt = prov.get("crs_wkt")
+        attrs = {"long_name": "coordinate reference system of the positions", "crs_input": text}
+        if wkt and not (x0 or y0):
+            attrs.update(crs_wkt=wkt, spatial_ref=wkt)
+            return attrs, True
+        attrs["comment"] = "install pyproj (seaice-jax[geo]) for the CF grid-mapping attributes"
+        return attrs, False
+    try:
+        crs = pyproj.CRS.from_user_input(text)
+    except pyproj.exceptions.CRSError as e:
+        raise ConfigError(f"scene provenance crs = {text[:80]!r}: not a CRS pyproj accepts ({e})") from None
+    note = ""
+    if x0 or y0:
+        shifted = _shift_origin(crs, x0, y0)
+        if shifted is None:
+            attrs = {"long_name": "coordinate reference system of the positions", "crs_input": text,
+                     "comment": f"the scene's x, y are metres from ({x0:g}, {y0:g}) of this CRS, whose "
+                                "projection has no false easting / northing to shift: no grid mapping"}
+            return attrs, False
+        crs = shifted
+        note = f"; the scene's x, y are metres from ({x0:.3f}, {y0:.3f}) of {text[:80]} (false easting / northing shifted)"
+    attrs = {k: v for k, v in crs.to_cf().items() if v is not None}
+    if attrs.get("grid_mapping_name") == "polar_stereographic" and "latitude_of_projection_origin" not in attrs:
+        # CF requires it (+-90); pyproj omits it for variant B, whose pole is the standard parallel's
+        attrs["latitude_of_projection_origin"] = 90.0 if float(attrs.get("standard_parallel", 90.0)) > 0 else -90.0
+    attrs["long_name"] = "coordinate reference system of the positions"
+    attrs["crs_input"] = text
+    if note:
+        attrs["comment"] = note[2:]
+    if not crs.is_projected:
+        attrs["comment"] = (attrs.get("comment", "") + " not a projected CRS: the positions [m] do not "
+                            "refer to it").strip()
+        return attrs, False
+    return attrs, "grid_mapping_name" in attrs or "crs_wkt" in attrs
+
+
+def _shift_origin(crs, x0: float, y0: float):
+    """``crs`` with its false easting / northing lowered by ``x0``, ``y0`` (its coordinates minus the
+    origin), or None if its projection has no such parameters."""
+    import pyproj
+
+    if not crs.is_projected:
+        return None
+    j = crs.to_json_dict()
+    east, north = {8806, 8816, 8826}, {8807, 8817, 8827}  # EPSG false / projection-centre / false-origin
+    done = set()
+    for par in j.get("conversion", {}).get("parameters", []):
+        code = (par.get("id") or {}).get("code")
+        if code in east or code in north:
+            unit = par.get("unit", "metre")
+            if unit not in ("metre", {"type": "LinearUnit", "name": "metre", "conversion_factor": 1}):
+                return None
+            par["value"] = float(par["value"]) - (x0 if code in east else y0)
+            done.add("e" if code in east else "n")
+    if done != {"e", "n"}:
+        return None
+    j.pop("id", None)
+    j["name"] = f"{j.get('name', 'CRS')} (origin shifted by {x0:.3f}, {y0:.3f} m)"
+    return pyproj.CRS.from_json_dict(j)
+
+
+def _write_static(ds, scene: Scene, frames: bool = False) -> bool:
+    """Dimensions, index coordinates, geometry, provenance and the grid mapping of a scene; returns
+    whether the positions refer to the ``crs`` grid mapping.  CF wants one variable per projection
+    coordinate standard name: the reference positions carry it in a scene file, the per-frame
+    positions (``frames``) in a run's output."""
     s = scene.to_numpy()
     ds.createDimension("particle", s.n_particles)
     ds.createDimension("bond", s.n_bonds)
     ds.createDimension("vertex", s.n_vertex_capacity)
-    for dim, n in (("particle", s.n_particles), ("bond", s.n_bonds)):  # index coordinates (xarray, CF)
-        var = ds.createVariable(dim, "i4", (dim,))
+    for dim, n in (("particle", s.n_particles), ("bond", s.n_bonds), ("vertex", s.n_vertex_capacity)):
+        var = ds.createVariable(dim, "i4", (dim,))  # index coordinates (xarray, CF)
         var.long_name = f"{dim} index"
         var.units = "1"
         var[:] = np.arange(n, dtype=np.int32)
+    crs = _crs_of(_prov(s))
+    geo = False
+    if crs is not None:
+        attrs, geo = crs
+        var = ds.createVariable("crs", "i4", ())
+        var.setncatts(attrs)
     for name, (dims, dt, units, long_name, get) in _STATIC.items():
         var = ds.createVariable(name, dt, dims)
         var.units = units
         var.long_name = long_name
+        if geo and name in _POSITIONS:
+            if not frames:
+                var.standard_name = _POSITIONS[name]
+            var.grid_mapping = "crs"
         if name in _FLAGS:
             var.flag_values = np.array([0, 1], np.uint8)
             var.flag_meanings = _FLAGS[name]
         var[:] = np.asarray(get(s)).astype(dt)
     for k, v in s.provenance:
         ds.setncattr(f"scene_{k}", str(v))
+    return geo
 
 
 def _global_attrs(ds, title: str, params: dict | None, config: dict | None, meta: dict | None):
-    ds.Conventions = "CF-1.8"
+    ds.Conventions = "CF-1.11"
     ds.title = title
     ds.source = f"seaice_jax {_version()}"
     ds.references = ("West et al. (2022), Improving discrete element simulations of sea ice break up: "
@@ -164,10 +337,18 @@ def write_scene(path: str | Path, scene: Scene, meta: dict | None = None):
 
 
 def check_output_path(path, overwrite: bool = False, what: str = "out") -> Path:
-    """Host, before any work: ``path`` as a Path, or a one-line :class:`ConfigError` if an output file
-    cannot go there -- it exists (and ``overwrite`` is False), it is a directory, or its folder
-    cannot be created or written."""
+    """Host, before any work: ``path`` as a Path, or a one-line :class:`ConfigError` naming ``what``
+    if an output file cannot go there -- it exists (and ``overwrite`` is False), it is a directory,
+    a folder on its way is a file, or its folder cannot be created or written (tried with a probe
+    file: permission bits do not stop root)."""
+    import tempfile
+
     path = Path(path)
+    for up in path.parents:
+        if up.exists():
+            if not up.is_dir():
+                raise ConfigError(f"{what} = {str(path)!r}: {str(up)!r} is a file, not a folder")
+            break
     if path.is_dir():
         raise ConfigError(f"{what} = {str(path)!r}: is a directory, expected a file name")
     if path.exists() and not overwrite:
@@ -176,10 +357,12 @@ def check_output_path(path, overwrite: bool = False, what: str = "out") -> Path:
     parent = path.parent
     try:
         parent.mkdir(parents=True, exist_ok=True)
+        fd, probe = tempfile.mkstemp(prefix=f".{path.name}.probe-", dir=parent)
     except OSError as e:
-        raise ConfigError(f"{what} = {str(path)!r}: cannot create its folder ({e.strerror})") from None
-    if not os.access(parent, os.W_OK):
-        raise ConfigError(f"{what} = {str(path)!r}: its folder {str(parent)!r} is not writable")
+        raise ConfigError(f"{what} = {str(path)!r}: cannot write in its folder {str(parent)!r} "
+                          f"({e.strerror})") from None
+    os.close(fd)
+    os.remove(probe)
     return path
 
 
@@ -252,15 +435,24 @@ class TrajectoryWriter:
         self.ds = netCDF4.Dataset(self.tmp, "w", format="NETCDF4")
         self.ds.createDimension("time", None)
         _global_attrs(self.ds, "seaice_jax run", params, config, meta)
-        _write_static(self.ds, self.scene)
+        self.geo = _write_static(self.ds, self.scene, frames=True)
         self.lead = ("time",)
         if members is not None:
             self._write_members(members)
             self.lead = ("time", "member")
+        start, why = run_start(self.scene, meta)
+        self.time_units = time_units(start)
         t = self.ds.createVariable("time", "f8", ("time",))
-        t.units = "s"
+        t.units = self.time_units
+        t.calendar = "standard"
+        t.units_metadata = "leap_seconds: none"  # simulated time: no leap seconds
+        t.standard_name = "time"
         t.long_name = "simulated time since the start of the run"
         t.axis = "T"
+        t.comment = (f"t = 0 is the start of the run, {start} ({why})" if start else
+                     f"t = 0 is the start of the run; no calendar date is known for it: the reference date "
+                     f"{DEFAULT_EPOCH} is a placeholder, so time - 1970-01-01 is the simulated time "
+                     "(give the run a start_time for a real date)")
         st = self.ds.createVariable("step", "i8", ("time",))
         st.units = "1"
         st.long_name = "step index"
@@ -268,6 +460,11 @@ class TrajectoryWriter:
             var = self.ds.createVariable(name, dt, self.lead + dims[1:], zlib=dt == "u1")
             var.units = units
             var.long_name = long_name
+            if name in _STANDARD_NAMES:
+                var.standard_name = _STANDARD_NAMES[name]
+            if self.geo and name in _POSITIONS:
+                var.standard_name = _POSITIONS[name]
+                var.grid_mapping = "crs"
             if name in _FLAGS:
                 var.flag_values = np.array([0, 1], np.uint8)
                 var.flag_meanings = _FLAGS[name]
@@ -307,8 +504,14 @@ class TrajectoryWriter:
     def _var(self, name, dims, dt, units, long_name):
         if name not in self.ds.variables:
             var = self.ds.createVariable(name, dt, dims)
+            if name == "restart_time0":  # an instant on the run's clock, like time
+                units = self.time_units
+                var.calendar = "standard"
+                var.units_metadata = "leap_seconds: none"
             var.units = units
             var.long_name = long_name
+            if name in _STANDARD_NAMES:
+                var.standard_name = _STANDARD_NAMES[name]
         return self.ds[name]
 
     def append(self, frames: dict, config=None):
@@ -411,6 +614,8 @@ def _open(path):
     import netCDF4
 
     path = Path(path)
+    if path.is_dir():
+        raise ConfigError(f"{str(path)!r} is a directory, expected a netCDF file")
     if not path.is_file():
         raise ConfigError(f"file {str(path)!r} does not exist")
     try:
@@ -501,7 +706,7 @@ def read_trajectory(path: str | Path, member: int | None = None):
                 diags[name] = _read_frames(var, m)
         rd = lambda name: _read_frames(ds[name], m)  # noqa: E731
         return Trajectory(
-            times=np.asarray(ds["time"][:], np.float64),
+            times=np.asarray(ds["time"][:], np.float64) * _seconds(ds["time"]),
             positions=np.stack([rd("x"), rd("y")], axis=-1).astype(np.float64),
             angles=rd("theta").astype(np.float64),
             velocities=np.stack([rd("u"), rd("v")], axis=-1).astype(np.float64),
@@ -550,9 +755,10 @@ def read_restart(path: str | Path, frame: int = -1) -> dict:
             "force": np.stack([g("restart_fx"), g("restart_fy")], axis=-1),
             "torque": g("restart_torque"), "theta": g("theta"),
             "vel": np.stack([g("u"), g("v")], axis=-1), "omega": g("omega"),
-            "bond_intact": g("bond_intact").astype(bool), "time0": g("restart_time0"),
+            "bond_intact": g("bond_intact").astype(bool),
+            "time0": g("restart_time0") * _seconds(ds["restart_time0"]),
         }
-        time = float(ds["time"][t])
+        time = float(ds["time"][t]) * _seconds(ds["time"])
         step = int(ds["step"][t])
         lead = (nm,) if ens else ()
         fr["time"] = np.full(lead, time)
@@ -579,7 +785,8 @@ def read_restart(path: str | Path, frame: int = -1) -> dict:
             "dt": dt,
             "output_interval": float(ds.schedule_output_interval) if "schedule_output_interval" in attrs
             else dt * int(config["steps_per_frame"]),
-            "t_end": float(ds.schedule_t_end) if "schedule_t_end" in attrs else float(ds["time"][nt - 1]),
+            "t_end": float(ds.schedule_t_end) if "schedule_t_end" in attrs
+            else float(ds["time"][nt - 1]) * _seconds(ds["time"]),
             "time": time, "params": _params_of(ds, None),
         }
         member_params = json.loads(ds.member_params_json) if ens else None

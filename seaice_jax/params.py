@@ -143,6 +143,8 @@ class Params:
         """Check every field against its physical range (host-side, concrete values only)."""
         for f in dataclasses.fields(self):
             v = getattr(self, f.name)
+            if v is None or isinstance(v, (str, bytes, bool, np.bool_)):
+                raise ConfigError(f"{where}.{f.name} = {v!r}: expected a number [{f.metadata['units']}]")
             if not _is_concrete_scalar(v):
                 continue
             v = float(v)

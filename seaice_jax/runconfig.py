@@ -41,12 +41,13 @@ path ``run.out`` against the current directory.
 from __future__ import annotations
 
 import dataclasses
+import math
 from pathlib import Path
 from typing import Any
 
 from . import forcing as forcing_mod
-from .config import Config
-from .errors import ConfigError, read_toml
+from .config import FRACTURE_MODES, INTEGRATORS, PRECISIONS, Config
+from .errors import ConfigError, SeaIceError, read_toml
 from .params import Params
 
 _TABLES = {"scene", "params", "wind", "ocean", "physics", "run"}
@@ -133,12 +134,61 @@ def _defaults_types(fn_or_cls) -> dict:
 _RUN_TYPES = {"force": bool, "frames_per_chunk": int, "precision": str, "integrator": str, "out": str}
 
 
-def _number(value, where: str, positive: bool = False) -> float:
+def _number(value, where: str, positive: bool = False, nonnegative: bool = False) -> float:
+    """``value`` as a float if it is a finite number (> 0 with ``positive``, >= 0 with ``nonnegative``),
+    else a one-line ConfigError naming ``where`` and the value."""
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise ConfigError(f"{where} = {value!r}: expected a number")
+    if not math.isfinite(value):
+        raise ConfigError(f"{where} = {value!r}: must be finite")
     if positive and not value > 0:
         raise ConfigError(f"{where} = {value!r}: must be > 0")
+    if nonnegative and not value >= 0:
+        raise ConfigError(f"{where} = {value!r}: must be >= 0")
     return float(value)
+
+
+def _integer(value, where: str, minimum: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise ConfigError(f"{where} = {value!r}: expected an integer")
+    if value < minimum:
+        raise ConfigError(f"{where} = {value!r}: must be >= {minimum}")
+    return value
+
+
+def _choice(value, choices, where: str) -> str:
+    if value not in choices:
+        raise ConfigError(f"{where} = {value!r}: expected one of {', '.join(choices)}")
+    return value
+
+
+def _input_file(path: Path, where: str, what: str) -> Path:
+    """An input file that exists and is not a folder, else a one-line ConfigError naming ``where``."""
+    if path.is_dir():
+        raise ConfigError(f"{where} = {str(path)!r}: is a directory, expected a {what}")
+    if not path.exists():
+        raise ConfigError(f"{where} = {str(path)!r}: does not exist")
+    return path
+
+
+def check_frames(duration_s: float, interval_s: float | None, where: str, hint: str = "") -> None:
+    """A given frame interval must divide the run: ``duration / interval`` a whole number >= 1 (to
+    1e-6 of a frame), else a one-line ConfigError naming ``where`` with a divisor close to it."""
+    if interval_s is None:
+        return
+    n = duration_s / interval_s
+    k = max(1, round(n))
+    if abs(n - k) > 1e-6 or n < 1 - 1e-6:
+        raise ConfigError(f"{where} = {interval_s!r}: does not divide the run of {duration_s:g} s ({n:.4g} frames); "
+                          f"give a divisor of it, e.g. {duration_s / k:g} s ({k} frame{'s' * (k != 1)}){hint}")
+
+
+def check_output(path, overwrite: bool, where: str) -> Path:
+    """Host, before any work: an output file can be created at ``path`` (:func:`io.check_output_path`,
+    the one check; one-line ConfigError naming ``where``), else the Path."""
+    from .io import check_output_path
+
+    return check_output_path(path, overwrite, where)
 
 
 def _refuse_run_output(path: Path, where: str):
@@ -178,7 +228,11 @@ def _field(table: dict, where: str, base: Path, allow_ramp: bool):
         return forcing_mod.ramp(u, v, hours * 3600.0)
     if "file" not in table:
         raise ConfigError(f"{where}.file: required for kind = 'netcdf'")
-    path = (base / table["file"]).resolve()
+    path = _input_file((base / _typed(table["file"], str, f"{where}.file")).resolve(), f"{where}.file",
+                       "netCDF forcing file")
+    for k in ("u", "v", "time", "x", "y"):
+        if k in table:
+            _typed(table[k], str, f"{where}.{k}")
     names = {k: table[k] for k in ("u", "v", "time", "x", "y") if k in table}
     return forcing_mod.from_netcdf(path, **names)
 
@@ -241,6 +295,9 @@ def from_dict(data: dict, path: str | Path) -> RunSpec:
     path = Path(path)
     name = path.name
     _check_keys(data, _TABLES, name)
+    for tname in _TABLES - {"scene"}:
+        if not isinstance(data.get(tname, {}), dict):
+            raise ConfigError(f"{name}:{tname} = {data[tname]!r}: expected a table ([{tname}])")
     base = path.parent
 
     sc = data.get("scene")
@@ -250,16 +307,34 @@ def from_dict(data: dict, path: str | Path) -> RunSpec:
     if ("builtin" in sc) == ("file" in sc):
         raise ConfigError(f"{name}:scene: give exactly one of 'builtin' and 'file'")
     if "file" in sc:
-        scene_path = (base / sc["file"]).resolve()
-        _refuse_run_output(scene_path, f"{name}:scene.file")
-        scene = read_scene(scene_path)
+        where = f"{name}:scene.file"
+        scene_path = _input_file((base / _typed(sc["file"], str, where)).resolve(), where, "scene file (netCDF)")
+        _refuse_run_output(scene_path, where)
+
+        def build_scene():
+            return read_scene(scene_path)
     else:
         if sc["builtin"] != "sheet":
             raise ConfigError(f"{name}:scene.builtin = {sc['builtin']!r}: the built-in scene is 'sheet'")
         opts = sc.get("sheet", {})
-        _check_keys(opts, _SHEET_KEYS, f"{name}:scene.sheet")
-        _check_types(opts, _defaults_types(sheet), f"{name}:scene.sheet")
-        scene = sheet(**opts)
+        if not isinstance(opts, dict):
+            raise ConfigError(f"{name}:scene.sheet = {opts!r}: expected a table")
+        where = f"{name}:scene.sheet"
+        _check_keys(opts, _SHEET_KEYS, where)
+        _check_types(opts, _defaults_types(sheet), where)
+        for k in ("nx", "ny"):
+            if k in opts:
+                _integer(opts[k], f"{where}.{k}", 1)
+        if "spacing" in opts:
+            _number(opts["spacing"], f"{where}.spacing", positive=True)
+        if "jitter" in opts and not 0 <= _number(opts["jitter"], f"{where}.jitter") < 1:
+            raise ConfigError(f"{where}.jitter = {opts['jitter']!r}: must lie in [0, 1)")
+
+        def build_scene():
+            try:
+                return sheet(**opts)
+            except SeaIceError as e:
+                raise ConfigError(f"{where}: {e}") from None
 
     params = Params.from_dict(data.get("params", {}), where=f"{name}:params")
     wind = _field(data.get("wind", {}), f"{name}:wind", base, allow_ramp=True)
@@ -267,6 +342,15 @@ def from_dict(data: dict, path: str | Path) -> RunSpec:
     physics = data.get("physics", {})
     _check_keys(physics, _PHYSICS_KEYS, f"{name}:physics")
     _check_types(physics, _defaults_types(Config), f"{name}:physics")
+    if "fracture_mode" in physics:
+        _choice(physics["fracture_mode"], FRACTURE_MODES, f"{name}:physics.fracture_mode")
+    if "max_speed" in physics:
+        _number(physics["max_speed"], f"{name}:physics.max_speed", positive=True)
+    if "contact_skin" in physics:
+        _number(physics["contact_skin"], f"{name}:physics.contact_skin", nonnegative=True)
+    for k in physics:
+        if k.startswith("contact_") and k.endswith(("_capacity", "_steps")):
+            _integer(physics[k], f"{name}:physics.{k}", 0)
 
     run = data.get("run", {})
     _check_keys(run, _RUN_KEYS, f"{name}:run")
@@ -280,9 +364,15 @@ def from_dict(data: dict, path: str | Path) -> RunSpec:
                           "estimate; to run above it give run.dt and run.force)")
     oi = run.get("output_interval_s")
     oi = None if oi is None else _number(oi, f"{name}:run.output_interval_s", positive=True)
+    if "precision" in run:
+        _choice(run["precision"], PRECISIONS, f"{name}:run.precision")
+    if "integrator" in run:
+        _choice(run["integrator"], INTEGRATORS, f"{name}:run.integrator")
+    if "frames_per_chunk" in run:
+        _integer(run["frames_per_chunk"], f"{name}:run.frames_per_chunk", 1)
     out = run.get("out")
     return RunSpec(
-        scene=scene,
+        scene=build_scene(),  # last: every cheap check above runs before the scene is read or built
         params=params,
         forcing=forcing_mod.Forcing(wind=wind, ocean=ocean),
         physics=physics,

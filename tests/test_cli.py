@@ -1,6 +1,7 @@
 """The command line: the default scene, run configs, clear errors."""
 
 import json
+from pathlib import Path
 
 import pytest
 
@@ -114,3 +115,57 @@ def test_plot_frame_out_of_range_is_one_line(tmp_path, capsys):
     rc = main(["plot", str(out), "--frame", "999"])
     err = capsys.readouterr().err
     assert rc == 2 and "--frame = 999" in err and "3 frames" in err and "Traceback" not in err
+
+
+# ----------------------------------------------------------------------------- no command rewrites committed files
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _committed() -> set:
+    import subprocess
+
+    try:
+        p = subprocess.run(["git", "ls-files", "-z"], cwd=ROOT, capture_output=True, check=True)
+    except (OSError, subprocess.CalledProcessError):
+        pytest.skip("not a git checkout")
+    return {(ROOT / f).resolve() for f in p.stdout.decode().split("\0") if f}
+
+
+def test_specimen_writes_outside_the_repository_files_unless_asked(monkeypatch):
+    """``experiments/specimen/specimen.py [--quick]`` (the README's commands, from the repository
+    root) writes into ./specimen_out, none of it committed; only ``--out-dir experiments/specimen``
+    regenerates the committed figures.  Argument parsing only: nothing is run."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("specimen_script", ROOT / "experiments" / "specimen" / "specimen.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    committed = _committed()
+    monkeypatch.chdir(ROOT)
+    for argv in ([], ["--quick"], ["--quick", "--no-plots"]):
+        files = mod.outputs(mod.parse_args(argv))
+        assert files and not committed & set(files), argv
+        assert all(f.parent == ROOT / "specimen_out" for f in files)
+    asked = mod.outputs(mod.parse_args(["--out-dir", "experiments/specimen"]))
+    assert set(asked) <= committed  # the committed figures and results.json, when asked for
+
+
+@pytest.mark.parametrize("config", ["geophysical.toml", "unreachable.toml"])
+def test_calibrate_writes_outside_the_repository_files_unless_asked(monkeypatch, tmp_path, config):
+    """``seaice-jax calibrate calibration/CONFIG.toml`` from the repository root writes into the
+    current directory (nothing committed); with ``--out X`` every file (fit, report, figure) goes
+    beside X.  Output paths only: nothing is fitted."""
+    from seaice_jax.calibrate import load_config
+    from seaice_jax.cli import build_parser
+    from seaice_jax.cli.calibrate import output_paths
+
+    committed = _committed()
+    monkeypatch.chdir(ROOT)
+    cfg = f"calibration/{config}"
+    cc = load_config(cfg)
+    paths = [p for p in output_paths(build_parser().parse_args(["calibrate", cfg]), cc) if p is not None]
+    assert paths and not committed & {Path(p).resolve() for p in paths}, paths
+    out = tmp_path / "fit.toml"
+    paths = [p for p in output_paths(build_parser().parse_args(["calibrate", cfg, "--out", str(out)]), cc)
+             if p is not None]
+    assert all(Path(p).parent == tmp_path for p in paths), paths

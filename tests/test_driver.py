@@ -139,6 +139,28 @@ def test_an_interrupt_finishes_the_chunk_and_keeps_the_output(whole, tmp_path):
     np.testing.assert_array_equal(rest.positions, whole.positions[1:])
 
 
+def test_an_interrupt_during_compilation_stops_cleanly(tmp_path, monkeypatch):
+    """SIGINT while the chunk compiles (sent from inside the build of the chunk function, so it
+    arrives during the compile phase): the compile is let finish, no step is taken, the error
+    says so, the output file is closed (readable, the scene and no frames) and the handlers are
+    restored -- no traceback from inside XLA."""
+    sheet, forcing, config = _breaking_sheet()
+    plan = driver.prepare(sheet, [PARAMS], forcing, config, duration=500.0, dt=0.25, output_interval=250.0)
+    out = tmp_path / "compile_cut.nc"
+    writer = driver._writer(out, sheet, plan, [PARAMS], forcing, None, False)
+    real = driver.make_chunk
+
+    def make_chunk_then_interrupt(*a, **kw):
+        os.kill(os.getpid(), signal.SIGINT)
+        return real(*a, **kw)
+
+    monkeypatch.setattr(driver, "make_chunk", make_chunk_then_interrupt)
+    with pytest.raises(RunInterrupted, match="during compilation, before its first step"):
+        driver.drive(plan, sheet, [PARAMS], forcing, writer=writer, resume_hint="again")
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    assert sj.read_scene(out).n_active == sheet.n_active
+
+
 def test_vary_options_make_the_members_and_name_bad_parts():
     from seaice_jax.cli.ensemble import parse_vary
 

@@ -29,7 +29,7 @@ def test_output_roundtrip_and_attributes(small, tmp_path):
     np.testing.assert_array_equal(back.diagnostics["damage"], traj.diagnostics["damage"])
     assert back.params["E_b"] == 6e8
     with netCDF4.Dataset(out) as ds:
-        assert ds.Conventions == "CF-1.8" and "seaice_jax" in ds.source and "pytest" in ds.history
+        assert ds.Conventions == "CF-1.11" and "seaice_jax" in ds.source and "pytest" in ds.history
         for name, var in ds.variables.items():
             assert hasattr(var, "units") and hasattr(var, "long_name"), name
         assert ds["x"].dimensions == ("time", "particle") and ds["bond_intact"].dimensions == ("time", "bond")

@@ -1,6 +1,6 @@
 """Uniaxial tension and compression of a bonded rectangular specimen, non-local vs local failure.
 
-Run:  .venv/bin/python experiments/specimen/specimen.py [--quick]
+Run:  .venv/bin/python experiments/specimen/specimen.py [--quick] [--out-dir DIR]
 
 A Voronoi specimen (jittered square grid of seeds clipped to a W x H rectangle) is held by two
 grips -- the cells touching its left and right edges, fixed, moving apart (tension) or together
@@ -17,7 +17,8 @@ only the failure itself is measured).  For each run it records
   (90 deg = perpendicular to the load);
 * the number of fragments (connected components of intact bonds; grips included) at the end.
 
-Writes results.json and PNG figures next to this script.
+Writes results.json (results_quick.json with --quick) and six PNG figures into --out-dir (default
+./specimen_out in the current directory); ``--out-dir experiments/specimen`` regenerates the committed ones.
 """
 
 from __future__ import annotations
@@ -30,16 +31,13 @@ import time
 from pathlib import Path
 
 import jax
+import jax.numpy as jnp
+import numpy as np
 
-jax.config.update("jax_enable_x64", True)
-
-import jax.numpy as jnp  # noqa: E402
-import numpy as np  # noqa: E402
-
-import seaice_jax as sj  # noqa: E402
-from seaice_jax import bonds, diagnostics, fracture  # noqa: E402
-from seaice_jax.scene.sheet import voronoi_cells_in_box  # noqa: E402
-from seaice_jax.step import make_context  # noqa: E402
+import seaice_jax as sj
+from seaice_jax import bonds, diagnostics, fracture
+from seaice_jax.scene.sheet import voronoi_cells_in_box
+from seaice_jax.step import make_context
 
 HERE = Path(__file__).resolve().parent
 
@@ -226,14 +224,39 @@ def plot_case(scene, traj, stress, strain, res, path):
     plt.close(fig)
 
 
-def main(argv=None):
-    ap = argparse.ArgumentParser()
+DEFAULT_OUT = "specimen_out"
+
+
+def parse_args(argv=None) -> argparse.Namespace:
+    """The command line; ``out_dir`` is resolved (default ``./specimen_out`` in the *current*
+    directory: the committed figures next to this script are rewritten only when asked for, with
+    ``--out-dir experiments/specimen``)."""
+    ap = argparse.ArgumentParser(description="Uniaxial tension and compression of a bonded specimen.")
     ap.add_argument("--quick", action="store_true", help="smaller specimen (for a smoke run)")
     ap.add_argument("--no-plots", action="store_true")
-    ap.add_argument("--out-dir", default="specimen_out", help="folder for the figures and results JSON (default: "
-                    "./specimen_out; experiments/specimen regenerates the committed ones)")
+    ap.add_argument("--out-dir", "--out", dest="out_dir", default=DEFAULT_OUT,
+                    help="folder for the figures and results JSON (default: ./specimen_out; "
+                         "--out-dir experiments/specimen regenerates the committed ones)")
     a = ap.parse_args(argv)
-    out_dir = Path(a.out_dir)
+    a.out_dir = Path(a.out_dir).resolve()
+    return a
+
+
+def outputs(a: argparse.Namespace) -> list[Path]:
+    """Every file a run with these arguments writes."""
+    files = [a.out_dir / ("results_quick.json" if a.quick else "results.json")]
+    if not a.no_plots:
+        files += [a.out_dir / f"{tag}_{mode}.png" for tag in ("tension", "compression", "tension_fast")
+                  for mode in ("nonlocal", "local")]
+    return files
+
+
+def main(argv=None):
+    jax.config.update("jax_enable_x64", True)  # the application chooses (the library never does)
+    a = parse_args(argv)
+    out_dir = a.out_dir
+    if out_dir.exists() and not out_dir.is_dir():
+        sys.exit(f"specimen.py: --out-dir {str(out_dir)!r} is a file, not a folder")
     out_dir.mkdir(parents=True, exist_ok=True)
     nx, ny = (12, 6) if a.quick else (24, 12)
     params = sj.Params()

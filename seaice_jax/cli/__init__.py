@@ -1,11 +1,11 @@
 """The ``seaice-jax`` command line.
 
-    seaice-jax run [CONFIG.toml] [--out FILE.nc] [--hours H] [--dt S] [--precision float32|float64]
-                   [--force] [--quiet]
+    seaice-jax run [CONFIG.toml | SCENE.nc] [--out FILE.nc [--overwrite]] [--hours H] [--output-interval S]
+                   [--dt S] [--precision float32|float64] [--force] [--quiet]
 
     seaice-jax run CONFIG.toml --restart RUN.nc[:FRAME] --out PART2.nc
     seaice-jax ensemble CONFIG.toml --vary c_min,c_max=32e3:48e3,40e3:56e3 [--seeds K] [--out FILE.nc]
-    seaice-jax init IMAGE --particles N [--landmask MASK] [--pixel-size M] --out scene.nc
+    seaice-jax init IMAGE --particles N [--landmask MASK] [--pixel-size M] --out scene.nc [--overwrite]
     seaice-jax init --scene channel|nares --out scene.nc
     seaice-jax calibrate calibration/CONFIG.toml [--out fitted.toml]
     seaice-jax plot RUN.nc [--frame K] [--out FIG.png]
@@ -15,7 +15,8 @@ wind against a fixed wall; ``seaice_jax/scenes/default.toml``).
 
 One module per sub-command: :mod:`.run`, :mod:`.ensemble`, :mod:`.plot`, :mod:`.init`, :mod:`.calibrate`; this
 package builds the parser (:func:`build_parser`) and is the console entry point (:func:`main`).
-A :class:`~seaice_jax.errors.SeaIceError` prints one line and gives exit status 2.
+A :class:`~seaice_jax.errors.SeaIceError` (or an ``OSError`` the checks could not foresee) prints one
+line and gives exit status 2; Ctrl-C before a run's chunk loop prints one line and gives 130.
 """
 
 from __future__ import annotations
@@ -43,6 +44,8 @@ def build_parser() -> argparse.ArgumentParser:
     run_cmd.add_run_parser(sub)
     ensemble_cmd.add_ensemble_parser(sub)
     plot_cmd.add_plot_parser(sub)
+    from . import animate as animate_cmd  # seaice-jax animate
+    animate_cmd.add_animate_parser(sub)
     init_cmd.add_init_parser(sub)
     calibrate_cmd.add_calibrate_parser(sub)
     return parser
@@ -58,4 +61,11 @@ def main(argv=None) -> int:
         return 130
     except SeaIceError as e:
         print(f"seaice-jax: error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:  # Ctrl-C outside the chunk loop's own handler (setup, compile, init)
+        print("seaice-jax: interrupted (Ctrl-C) during setup, before the first chunk ran", file=sys.stderr)
+        return 130
+    except OSError as e:  # a file system refusal the checks before the run could not foresee (disk full, ...)
+        where = f": {e.filename!r}" if getattr(e, "filename", None) else ""
+        print(f"seaice-jax: error: {e.strerror or e}{where}", file=sys.stderr)
         return 2

@@ -43,6 +43,30 @@ def add_calibrate_parser(subparsers):
     return p
 
 
+def output_paths(args, cc) -> tuple[str, str, str | None]:
+    """``(params, report, figure)``: the files ``calibrate`` writes (figure None: none), checked
+    writable before any work.  With ``--out`` the report and figure go beside it (OUT with .json /
+    .png); without it, the config's ``[output]`` names, relative to the *current* directory (so
+    that a run from the repository root never rewrites the committed files in ``calibration/``),
+    else CONFIG-STEM_fitted.toml in the current directory."""
+    from ..runconfig import check_output
+
+    asked = getattr(args, "out", None)
+    out = asked or cc.output.get("params") or str(Path.cwd() / (Path(args.config).stem + "_fitted.toml"))
+    if asked:  # the report and figure go with the output that was asked for, not to the config's names
+        report_path = getattr(args, "report", None) or str(Path(out).with_suffix(".json"))
+        figure_path = str(Path(out).with_suffix(".png")) if cc.output.get("figure") else None
+    else:
+        report_path = getattr(args, "report", None) or cc.output.get("report") or str(Path(out).with_suffix(".json"))
+        figure_path = cc.output.get("figure")
+    for flag, path in (("--out" if asked else "output.params", out),
+                       ("--report" if getattr(args, "report", None) else "report", report_path),
+                       ("figure", figure_path)):
+        if path is not None:
+            check_output(path, True, flag)
+    return out, report_path, figure_path
+
+
 def calibrate_command(args) -> int:
     """``seaice-jax calibrate``: returns 0 on success, 3 when a target cannot be reached (the
     message says why), 4 when the verification misses its tolerance, 2 on a configuration error."""
@@ -53,15 +77,15 @@ def calibrate_command(args) -> int:
     except ConfigError as e:
         print(f"seaice-jax calibrate: error: {e}", file=sys.stderr)
         return 2
-    asked = getattr(args, "out", None)
-    out = asked or cc.output.get("params") or str(Path.cwd() / (Path(args.config).stem + "_fitted.toml"))
-    if asked:  # the report and figure go with the output that was asked for, not to the config's names
-        report_path = getattr(args, "report", None) or str(Path(out).with_suffix(".json"))
-        figure_path = str(Path(out).with_suffix(".png")) if cc.output.get("figure") else None
-    else:
-        report_path = getattr(args, "report", None) or cc.output.get("report") or str(Path(out).with_suffix(".json"))
-        figure_path = cc.output.get("figure")
+    try:
+        out, report_path, figure_path = output_paths(args, cc)
+    except ConfigError as e:
+        print(f"seaice-jax calibrate: error: {e}", file=sys.stderr)
+        return 2
     opts = cc.fit
+    if getattr(args, "max_iterations", None) is not None and args.max_iterations < 1:
+        print(f"seaice-jax calibrate: error: --max-iterations = {args.max_iterations}: must be >= 1", file=sys.stderr)
+        return 2
     if getattr(args, "max_iterations", None):
         opts = dataclasses.replace(opts, max_iterations=int(args.max_iterations))
     do_verify = cc.verify.get("enabled", False) if getattr(args, "verify", None) is None else bool(args.verify)

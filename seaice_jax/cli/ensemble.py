@@ -26,9 +26,8 @@ import numpy as np
 from .. import runconfig
 from ..driver import cohesion_draws, largest_batch, run_ensemble
 from ..errors import ConfigError, DivergenceError, RunInterrupted
-from ..io import check_output_path
 from ..params import Params
-from .run import run_config
+from .run import check_flags, check_outputs, run_config
 
 
 def add_ensemble_parser(sub):
@@ -84,12 +83,19 @@ def parse_vary(texts: list[str]) -> list[dict]:
 
 
 def ensemble_command(args) -> int:
-    cfg_path = Path(args.config)
-    spec = (runconfig.from_dict(runconfig.scene_file_config(cfg_path), cfg_path) if runconfig.is_netcdf(cfg_path)
-            else runconfig.load(cfg_path))
+    check_flags(args)  # every flag, output path and --vary value before the configuration is read
     if args.seeds < 0:
         raise ConfigError(f"--seeds = {args.seeds}: must be >= 0")
     overrides = parse_vary(args.vary)
+    for ov in overrides:
+        Params.from_dict(ov, where="--vary")
+    if args.out is not None:
+        check_outputs(args, args.out, "--out")
+    elif args.summary_json is not None:
+        check_outputs(args, None, "--out")
+    cfg_path = Path(args.config)
+    spec = (runconfig.from_dict(runconfig.scene_file_config(cfg_path), cfg_path) if runconfig.is_netcdf(cfg_path)
+            else runconfig.load(cfg_path))
     seeds = list(range(args.seeds)) if args.seeds else [None]
     members, member_seeds = [], []
     for ov, seed in itertools.product(overrides, seeds):
@@ -103,8 +109,9 @@ def ensemble_command(args) -> int:
     if out is None and spec.out is not None:
         p = Path(spec.out)
         out = str(p.with_name(p.stem + "_ensemble" + p.suffix))
-    if out is not None:
-        check_output_path(out, args.overwrite, "--out" if args.out is not None else "run.out")
+    if args.out is None and out is not None:
+        runconfig.check_output(out, args.overwrite, "run.out")
+    runconfig.check_frames(hours * 3600.0, spec.output_interval_s, f"{cfg_path.name}:run.output_interval_s")
     draws = cohesion_draws(spec.scene, [s for s in member_seeds]) if args.seeds else None
     varied = {k: [m[k] for m in [o for o, _ in itertools.product(overrides, seeds)]] for k in overrides[0]}
     if args.seeds:

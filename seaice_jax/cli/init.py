@@ -10,7 +10,9 @@ Usage::
 Wire it into the main parser with :func:`add_init_parser` (it sets ``func=init_command``).
 The scene building itself is :mod:`seaice_jax.scene` (``pipeline``, ``channel``, ``coast``).
 Outputs are written only once everything is built (scene file atomically, then the figure and
-the report renamed into place), so a failure leaves nothing half-written.  Errors
+the report renamed into place), so a failure leaves nothing half-written.  Every argument, input
+file and output path is checked first (:func:`check_args`), before the mask and the Lloyd
+iterations; an existing ``--out`` is refused unless ``--overwrite``.  Errors
 (:class:`~seaice_jax.errors.SeaIceError`) print one line and return exit status 2.
 """
 
@@ -55,6 +57,7 @@ def add_init_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, help="random seed (initial seeds and cohesion draw)")
     p.add_argument("--cohesion-seed", type=int, default=None, help="seed of the cohesion draw (default: --seed)")
     p.add_argument("--out", "-o", required=True, help="scene file to write (netCDF4)")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing --out file (default: refuse)")
     p.add_argument("--figure", help="write a Figure-2-like PNG (image, mask, diagram, particles)")
     p.add_argument("--report", help="write the build report as JSON")
     p.add_argument("--threshold", default="otsu", help="'otsu' (default) or a grey level in [0, 1]")
@@ -122,12 +125,59 @@ def init_command(args) -> int:
         return 2
 
 
-def _init(args) -> int:
-    t0 = time.perf_counter()
+def check_args(args):
+    """Every argument, input file and output path, before the mask and the Lloyd iterations: one-line
+    ConfigErrors naming the flag (or the IMAGE) and the value."""
+    import math
+
+    from ..runconfig import check_output
+
     if (args.image is None) == (args.scene is None):
         raise ConfigError("init: give either an IMAGE or --scene channel|nares (not both, not neither)")
     if args.image is not None and args.particles is None:
         raise ConfigError("init IMAGE: --particles N is required")
+    if args.particles is not None and args.particles < 1:
+        raise ConfigError(f"--particles = {args.particles}: must be >= 1")
+    if args.lloyd_steps < 0:
+        raise ConfigError(f"--lloyd-steps = {args.lloyd_steps}: must be >= 0")
+    for flag, v, ok, rule in (("--pixel-size", args.pixel_size, lambda x: x > 0, "must be > 0 [m]"),
+                              ("--scale", args.scale, lambda x: x > 0, "must be > 0"),
+                              ("--boundary-depth", args.boundary_depth, lambda x: x > 0,
+                               "must be > 0 (cell diameters)"),
+                              ("--coast-tolerance", args.coast_tolerance, lambda x: x >= 0, "must be >= 0 [m]"),
+                              ("--ice-fraction", args.ice_fraction, lambda x: 0 < x <= 1, "must lie in (0, 1]")):
+        if not (math.isfinite(v) and ok(v)):
+            raise ConfigError(f"{flag} = {v!r}: {rule}")
+    for x in args.origin:
+        if not math.isfinite(x):
+            raise ConfigError(f"--origin = {tuple(args.origin)}: must be finite [m]")
+    th = _threshold(args.threshold)
+    if th != "otsu" and not 0 <= th <= 1:
+        raise ConfigError(f"--threshold = {args.threshold!r}: expected 'otsu' or a grey level in [0, 1]")
+    parse_fsd(args.fsd)
+    for flag, path in (("IMAGE", args.image), ("--landmask", args.landmask), ("--nares-data", args.nares_data)):
+        if path is None:
+            continue
+        p = Path(path)
+        if flag == "--nares-data":
+            if not p.is_dir():
+                raise ConfigError(f"--nares-data = {path!r}: is not a folder (it holds kane_basin.json)")
+        elif p.is_dir():
+            raise ConfigError(f"{flag} = {path!r}: is a directory, expected an image file")
+        elif not p.is_file():
+            raise ConfigError(f"{flag} = {path!r}: no such file")
+    outs = [("--out", args.out), ("--figure", args.figure), ("--report", args.report)]
+    for flag, path in outs:  # an existing scene file is refused (unless --overwrite); a figure or report replaced
+        if path is not None:
+            check_output(path, args.overwrite or flag != "--out", flag)
+    given = [Path(p).resolve() for _, p in outs if p is not None]
+    if len(set(given)) < len(given):
+        raise ConfigError("init: --out, --figure and --report must be three different files")
+
+
+def _init(args) -> int:
+    t0 = time.perf_counter()
+    check_args(args)
     out = Path(args.out)
     fig_tmp = _tmp_beside(Path(args.figure), ".png") if args.figure else None
     rep_tmp = _tmp_beside(Path(args.report), ".json") if args.report else None

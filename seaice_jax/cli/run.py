@@ -1,11 +1,12 @@
 """``seaice-jax run``: run a scene from a TOML configuration (or a scene file); frames stream to netCDF.
 
-    seaice-jax run [CONFIG.toml] [--out FILE.nc] [--hours H] [--dt S] [--precision float32|float64]
-                   [--force] [--quiet]
+    seaice-jax run [CONFIG.toml | SCENE.nc] [--out FILE.nc [--overwrite]] [--hours H] [--output-interval S]
+                   [--dt S] [--precision float32|float64] [--force] [--quiet]
 
 Without CONFIG, ``run`` runs the default scene shipped with the package (a bonded sheet pushed by
-wind against a fixed wall; ``seaice_jax/scenes/default.toml``).  Exit status 3 when the run
-diverges.
+wind against a fixed wall; ``seaice_jax/scenes/default.toml``).  Every flag, input file and output
+path is checked before any compile (the flags and --out before the scene is even built): one line,
+exit status 2; a given frame interval must divide the run.  Exit status 3 when the run diverges.
 """
 
 from __future__ import annotations
@@ -25,7 +26,6 @@ from .. import forcing as forcing_mod
 from .. import runconfig
 from ..driver import restart, resume, run
 from ..errors import ConfigError, DivergenceError, RunInterrupted
-from ..io import check_output_path
 
 
 def add_run_parser(sub):
@@ -40,6 +40,8 @@ def add_run_parser(sub):
     p.add_argument("--wind", type=_vector, metavar="U,V", help="wind [m/s] reached after a 24 h ramp from rest "
                    "(replaces the config's [wind]; a scene file's default: 22,0)")
     p.add_argument("--dt", type=float, help="timestep [s] (default: --dt-fraction x the stable estimate)")
+    p.add_argument("--output-interval", type=float, metavar="S", help="simulated seconds between two frames, a "
+                   "divisor of the run (default: the config's run.output_interval_s, else 1/48 of the run)")
     p.add_argument("--dt-fraction", type=float, help="the automatic timestep as a fraction of the stable estimate "
                    "(default: the config's run.dt_fraction, else 0.5)")
     p.add_argument("--precision", choices=("float32", "float64"), help="floating precision (default: config, else float64)")
@@ -70,6 +72,41 @@ def _vector(text: str) -> tuple[float, float]:
     return u, v
 
 
+def check_flags(args):
+    """The numeric flags, before any work: one-line ConfigErrors naming the flag and the value."""
+    checks = (("hours", "--hours", "positive"), ("dt", "--dt", "positive"),
+              ("output_interval", "--output-interval", "positive"), ("checkpoint_every", "--checkpoint-every",
+                                                                    "positive"),
+              ("dt_fraction", "--dt-fraction", "fraction"), ("frames_per_chunk", "--frames-per-chunk", "count"),
+              ("memory_budget", "--memory-budget", "positive"))
+    for attr, flag, kind in checks:
+        v = getattr(args, attr, None)
+        if v is None:
+            continue
+        if kind == "count":
+            if v < 1:
+                raise ConfigError(f"{flag} = {v}: must be >= 1")
+            continue
+        if not math.isfinite(v):
+            raise ConfigError(f"{flag} = {v!r}: must be a finite number")
+        if not v > 0:
+            raise ConfigError(f"{flag} = {v!r}: must be > 0")
+        if kind == "fraction" and v > 1:
+            raise ConfigError(f"{flag} = {v!r}: must be in (0, 1] (a fraction of the stable estimate; to run above "
+                              "it give --dt and --force)")
+
+
+def check_outputs(args, out, out_flag: str):
+    """Every file the command will write, before any work (the run's output, the summary, the
+    restart points): one-line ConfigErrors naming the flag and the path."""
+    if out is not None:
+        runconfig.check_output(out, args.overwrite, out_flag)
+    for flag, path in (("--summary-json", getattr(args, "summary_json", None)),
+                       ("--checkpoint", getattr(args, "checkpoint", None))):
+        if path is not None:
+            runconfig.check_output(path, True, flag)
+
+
 def run_config(args, spec):
     """The Config of a parsed run configuration under the CLI's ``--precision`` and
     ``--frames-per-chunk`` (float64 is switched on here: the application, not the library, chooses)."""
@@ -88,6 +125,18 @@ def run_command(args) -> int:
     """Run ``seaice-jax run`` from parsed arguments; returns the exit status (0 ok, 3 diverged,
     130 interrupted with the frames so far written)."""
 
+    check_flags(args)
+    if args.resume and args.restart:
+        raise ConfigError("--resume and --restart: give one (a checkpoint file, or a run's output file)")
+    for flag, text in (("--resume", args.resume), ("--restart", args.restart)):
+        if text:
+            src = _restart_source(text)[0] if flag == "--restart" else Path(text)
+            if src.is_dir():
+                raise ConfigError(f"{flag} = {str(src)!r}: is a directory, expected a file")
+            if not src.is_file():
+                raise ConfigError(f"{flag} = {str(src)!r}: does not exist")
+    if args.out is not None:  # before reading the configuration (a scene may take a while to build)
+        check_outputs(args, args.out, "--out")
     cfg_path = Path(args.config) if args.config else runconfig.default_config_path()
     if args.wind is not None and runconfig.is_netcdf(cfg_path):
         spec = runconfig.from_dict(runconfig.scene_file_config(cfg_path, wind=args.wind), cfg_path)
@@ -99,8 +148,14 @@ def run_command(args) -> int:
     hours = args.hours if args.hours is not None else spec.hours
     dt = args.dt if args.dt is not None else spec.dt
     out = args.out if args.out is not None else spec.out
-    if out is not None:  # before any work: an existing file is never lost
-        check_output_path(out, args.overwrite, "--out" if args.out is not None else "run.out")
+    if args.out is None:  # before any work: an existing file is never lost, an unwritable path is said now
+        check_outputs(args, out, "run.out")
+    interval = args.output_interval if args.output_interval is not None else spec.output_interval_s
+    if not (args.restart or args.resume):  # a continued run keeps its own frame schedule
+        where = ("--output-interval" if args.output_interval is not None
+                 else f"{Path(spec.source).name}:run.output_interval_s")
+        runconfig.check_frames(hours * 3600.0, interval, where,
+                               "" if args.output_interval is not None else ", with --output-interval S")
     print(f"seaice-jax run {cfg_path}", file=sys.stderr)
     print(f"  scene: {spec.scene.n_active} particles ({spec.scene.n_free} free), "
           f"{spec.scene.n_active_bonds} bonds; {spec.forcing.describe()}", file=sys.stderr)
@@ -111,8 +166,6 @@ def run_command(args) -> int:
     if out is not None:
         nxt = Path(out).with_name(Path(out).stem + "_continued" + Path(out).suffix)
         hint = f"seaice-jax run {shlex.quote(str(cfg_path))} --restart {shlex.quote(str(out))} --out {shlex.quote(str(nxt))}"
-    if args.resume and args.restart:
-        raise ConfigError("--resume and --restart: give one (a checkpoint file, or a run's output file)")
     try:
         if args.restart:
             src, frame = _restart_source(args.restart)
@@ -138,7 +191,7 @@ def run_command(args) -> int:
         else:
             traj = run(
                 spec.scene, spec.params, spec.forcing, duration=hours * 3600.0, dt=dt,
-                output_interval=spec.output_interval_s, config=config, out=out, keep_frames=False,
+                output_interval=interval, config=config, out=out, keep_frames=False,
                 progress=not args.quiet, force=args.force or spec.force, metadata=meta,
                 dt_fraction=args.dt_fraction if args.dt_fraction is not None else spec.dt_fraction,
                 checkpoint=args.checkpoint, checkpoint_every_s=args.checkpoint_every, overwrite=args.overwrite,
