@@ -88,6 +88,12 @@ def convexity_defect(verts: np.ndarray) -> float:
 def clean_polygon(verts, *, index: int = 0, tol: float = 1e-9) -> np.ndarray:
     """Validate a polygon and return it counter-clockwise, without repeated or collinear vertices.
 
+    Tolerances are absolute, in metres, scaled by the polygon's own size ``L`` (the larger side of
+    its bounding box, at least 1 m) -- never by its coordinates, which reach 1e5-1e6 m in projected
+    scenes: two vertices are the same (a repeated vertex, or a repeated closing vertex) when they
+    are at most ``tol L`` apart (4e-6 m for a 4 km particle), and a vertex is collinear with its
+    neighbours when ``|cross(b - a, c - b)| <= tol L^2``.
+
     Raises:
       SceneError: if it has fewer than 3 distinct vertices, zero area, or is not convex.
     """
@@ -96,14 +102,14 @@ def clean_polygon(verts, *, index: int = 0, tol: float = 1e-9) -> np.ndarray:
         raise SceneError(f"polygon {index}: expected a [V, 2] array of vertices, got shape {v.shape}")
     if not np.all(np.isfinite(v)):
         raise SceneError(f"polygon {index}: non-finite vertex coordinates")
-    if len(v) > 1 and np.allclose(v[0], v[-1]):
-        v = v[:-1]
     scale = float(np.max(np.ptp(v, axis=0))) if len(v) else 0.0
+    tol_len = tol * max(scale, 1.0)  # [m]
+    if len(v) > 1 and np.linalg.norm(v[0] - v[-1]) <= tol_len:
+        v = v[:-1]
     if signed_area(v) < 0:
         v = v[::-1]
     # drop repeated vertices, then collinear ones (two passes: a duplicate must not make its
     # neighbour look collinear)
-    tol_len = tol * max(scale, 1.0)
     keep = [k for k in range(len(v)) if np.linalg.norm(v[k] - v[k - 1]) > tol_len] if len(v) > 1 else []
     v = v[keep]
     n = len(v)

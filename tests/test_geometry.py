@@ -45,3 +45,19 @@ def test_clean_polygon_orients_and_rejects():
         geometry.clean_polygon(np.array([[0, 0], [2, 0], [1, 0.2], [2, 2], [0, 2]], float))
     with pytest.raises(SceneError, match="fewer than 3"):
         geometry.clean_polygon(np.array([[0, 0], [1, 0], [2, 0]], float))
+
+
+def test_clean_polygon_keeps_close_vertices_far_from_the_origin():
+    """Issue 14: the closing-vertex test was relative to the coordinates (np.allclose), so at 1e5 m a
+    real vertex 1-2 m from the first one was dropped.  Tolerances are now in metres of the polygon's
+    own size: 1.5 m apart survives at any offset; a repeated closing vertex still goes."""
+    base = np.array([[0.0, 0.0], [3000.0, 0.0], [3000.0, 2000.0], [0.0, 2000.0], [-1.0, 1.2]])  # 1.56 m
+    for offset in (0.0, 1e5, 2e6):
+        v = base + offset
+        out = geometry.clean_polygon(v)
+        assert len(out) == 5, offset
+        closed = np.vstack([v, v[:1]])
+        assert len(geometry.clean_polygon(closed)) == 5, offset
+        # a closing vertex off by round-off is still the same vertex
+        closed[-1] += 1e-9 * max(offset, 1.0)
+        assert len(geometry.clean_polygon(closed)) == 5, offset

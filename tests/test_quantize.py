@@ -172,3 +172,19 @@ def test_mask_to_geometry_is_exact():
     xs = 1000.0 + (c + 0.5) * 250.0
     ys = -500.0 + (40 - 1 - r + 0.5) * 250.0
     assert shapely.contains_xy(g, xs, ys).all()
+
+
+def test_lloyd_runs_to_its_tolerance_and_says_when_it_does_not():
+    """Issue 14: Lloyd stops on the RMS seed move (in mean cell radii), not after a fixed count; the
+    steps, the moves and whether it converged are recorded; reaching the cap warns."""
+    q = Q.quantize(l_shape(), 80, box=BOX, seed=0, lloyd_steps=200, lloyd_tol=0.01)
+    info = q.info
+    print(f"\nL-shape, 80 cells: {info['lloyd_steps']} Lloyd steps to RMS move {info['lloyd_rms_move_over_radius']:.4f}")
+    assert info["lloyd_converged"] and info["lloyd_steps"] < 200
+    assert info["lloyd_rms_move_over_radius"] <= 0.01 < info["lloyd_rms_move_history"][-2]
+    assert len(info["lloyd_rms_move_history"]) == info["lloyd_steps"]
+    with pytest.warns(Q.LloydWarning, match="did not converge in 2 steps"):
+        q2 = Q.quantize(l_shape(), 80, box=BOX, seed=0, lloyd_steps=2, lloyd_tol=0.01)
+    assert not q2.info["lloyd_converged"] and q2.info["lloyd_steps"] == 2
+    q0 = Q.quantize(l_shape(), 80, box=BOX, seed=0, lloyd_steps=0)  # no Lloyd asked: no warning
+    assert q0.info["lloyd_steps"] == 0 and q0.info["lloyd_rms_move_over_radius"] is None

@@ -45,6 +45,36 @@ def synthetic_image():
     return img, land
 
 
+def shared_length(ga, gb, tol):
+    """Length [m] of the boundary of ``ga`` within ``tol`` of the boundary of ``gb`` (shapely, buffered):
+    an independent measure of the shared edge, blind to round-off below ``tol``."""
+    return shapely.length(shapely.intersection(shapely.boundary(ga), shapely.buffer(shapely.boundary(gb), tol,
+                                                                                    quad_segs=1)))
+
+
+def check_bonds(scene, *, missed_at=1e-3):
+    """Issue 14: no bond without a shared edge, and no pair sharing an edge longer than ``missed_at``
+    mean particle diameters left unbonded (except fixed-fixed pairs).  Returns the counts."""
+    s = scene.to_numpy()
+    g = np.array([shapely.Polygon(p) for p in polygons_of(scene)])
+    d = 2 * np.sqrt(np.mean(s.area[s.active]) / np.pi)
+    tol = 1e-6 * d
+    bi, bj = s.bond_i[s.bond_active], s.bond_j[s.bond_active]
+    lb = shared_length(g[bi], g[bj], tol)
+    assert np.all(lb > 0.5e-4 * d), (lb.min(), d)
+    a, b = shapely.STRtree(g).query(g, predicate="dwithin", distance=tol)
+    k = (a < b) & ~(s.fixed[a] & s.fixed[b])
+    a, b = a[k], b[k]
+    la = shared_length(g[a], g[b], tol)
+    # a wedge (two edges from a common vertex diverging at a tiny angle, e.g. after vertex
+    # reduction) is within tol over a length proportional to tol; a shared edge is not
+    wedge = shared_length(g[a], g[b], 10 * tol) > 2 * la
+    bonded = set(zip(np.minimum(bi, bj).tolist(), np.maximum(bi, bj).tolist()))
+    missed = [(i, j, l) for i, j, l, w in zip(a, b, la, wedge) if l > missed_at * d and not w and (i, j) not in bonded]
+    assert not missed, missed[:5]
+    return {"bonds": len(bi), "shared_min_m": float(lb.min()), "pairs_sharing": int(np.sum(la > missed_at * d))}
+
+
 def check_scene(scene, ice_area, land=None, pixel=200.0):
     """Invariants 3: convex CCW particles, no overlaps, bonds on shared edges, no fixed-fixed bond."""
     s = scene.to_numpy()
@@ -59,9 +89,8 @@ def check_scene(scene, ice_area, land=None, pixel=200.0):
     overlap = shapely.area(shapely.intersection(g[a[keep]], g[b[keep]])).sum()
     assert overlap < 1e-6 * ice_area, overlap
     bi, bj = s.bond_i[s.bond_active], s.bond_j[s.bond_active]
-    common = shapely.length(shapely.intersection(shapely.boundary(g[bi]), shapely.boundary(g[bj])))
-    assert np.all(common > 1e-6 * np.sqrt(s.area[bi])), common.min()
     assert not np.any(s.fixed[bi] & s.fixed[bj])
+    check_bonds(scene)
     return overlap
 
 
@@ -120,7 +149,10 @@ def test_crop_scene_with_figure(tmp_path):
           f"{rep['n_ice']} ice + {rep['n_fixed']} fixed, captured {rep['captured_fraction']:.4f}")
     assert fig.is_file() and fig.stat().st_size > 10_000
     assert rep["n_fixed"] > 0
-    assert 0.7 < rep["captured_fraction"] <= 1.0
+    # the default edge rule (match_area) keeps edge hulls only up to the ice area the mask leaves
+    # to the ice particles: on this 160 px crop 109 of the 200 cells are edge cells
+    assert 0.65 < rep["captured_fraction"] <= 1.0
+    assert 0.85 < rep["captured_fraction_with_fixed"] <= 1.0
     assert rep["ice_area_m2"] == pytest.approx(rep["mask"]["ice_pixels"] * 250.0**2)
 
 

@@ -63,7 +63,16 @@ def add_init_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--threshold", default="otsu", help="'otsu' (default) or a grey level in [0, 1]")
     p.add_argument("--invert", action="store_true", help="ice is dark in the image")
     p.add_argument("--no-clean", action="store_true", help="skip the morphological mask cleaning")
-    p.add_argument("--lloyd-steps", type=int, default=30, help="maximum Lloyd steps (default 30)")
+    p.add_argument("--lloyd-steps", type=int, default=None,
+                   help="maximum Lloyd steps (default: 200 for images and Nares, stopping earlier when the seeds "
+                        "move less than 0.01 mean radii; 30 for the channel, as its committed results were built)")
+    p.add_argument("--edge-rule", choices=("match_area", "threshold", "paper"), default="match_area",
+                   help="open-water edge cells (images): match_area (default; the ice area matches the image's "
+                        "Otsu area), threshold (the earlier rule: kept when ice fills half the cell), paper "
+                        "(every edge cell a boundary particle)")
+    p.add_argument("--keep-floes-apart", choices=("mask", "floes"), default=None,
+                   help="images: bond only within one ice region, so the image's floes start apart -- mask: ice "
+                        "separated by open water; floes: bright floes apart from greyer ice (a second Otsu)")
     p.add_argument("--edge", choices=("clip", "cell"), default="clip",
                    help="cells at an ice/open-water edge: convex hull of their ice (clip, default) or whole cell")
     p.add_argument("--ice-fraction", type=float, default=0.5,
@@ -138,7 +147,7 @@ def check_args(args):
         raise ConfigError("init IMAGE: --particles N is required")
     if args.particles is not None and args.particles < 1:
         raise ConfigError(f"--particles = {args.particles}: must be >= 1")
-    if args.lloyd_steps < 0:
+    if args.lloyd_steps is not None and args.lloyd_steps < 0:
         raise ConfigError(f"--lloyd-steps = {args.lloyd_steps}: must be >= 0")
     for flag, v, ok, rule in (("--pixel-size", args.pixel_size, lambda x: x > 0, "must be > 0 [m]"),
                               ("--scale", args.scale, lambda x: x > 0, "must be > 0"),
@@ -189,15 +198,17 @@ def _init(args) -> int:
                   file=sys.stderr, flush=True)
 
     targets = parse_fsd(args.fsd)
+    lloyd = {} if args.lloyd_steps is None else {"lloyd_steps": args.lloyd_steps}
     try:
         if args.scene == "channel":
             n = DEFAULT_PARTICLES if args.particles is None else args.particles
-            scene, report = channel_scene(n, seed=args.seed, scale=args.scale, lloyd_steps=args.lloyd_steps,
+            scene, report = channel_scene(n, seed=args.seed, scale=args.scale,
+                                          lloyd_steps=30 if args.lloyd_steps is None else args.lloyd_steps,
                                           boundary_depth=args.boundary_depth, cohesion_seed=args.cohesion_seed,
                                           targets=targets, figure=fig_tmp, progress=progress)
         elif args.scene == "nares":
             n = NARES_DEFAULT_CELLS if args.particles is None else args.particles
-            scene, report = nares_scene(n, seed=args.seed, data_dir=args.nares_data, lloyd_steps=args.lloyd_steps,
+            scene, report = nares_scene(n, seed=args.seed, data_dir=args.nares_data, **lloyd,
                                         coast_tolerance=args.coast_tolerance, boundary_depth=args.boundary_depth,
                                         cohesion_seed=args.cohesion_seed, targets=targets, figure=fig_tmp,
                                         progress=progress)
@@ -205,8 +216,9 @@ def _init(args) -> int:
             scene, report = build_scene_from_image(
                 args.image, args.particles, landmask=args.landmask, pixel_size=args.pixel_size, seed=args.seed,
                 origin=tuple(args.origin), threshold=_threshold(args.threshold), invert=args.invert,
-                clean=not args.no_clean, targets=targets, lloyd_steps=args.lloyd_steps,
-                ice_fraction_threshold=args.ice_fraction, edge_shape=args.edge, boundary_depth=args.boundary_depth,
+                clean=not args.no_clean, targets=targets, **lloyd,
+                edge_rule=args.edge_rule, keep_floes_apart=args.keep_floes_apart is not None,
+                floe_regions=args.keep_floes_apart or "mask", ice_fraction_threshold=args.ice_fraction, edge_shape=args.edge, boundary_depth=args.boundary_depth,
                 coast_tolerance=args.coast_tolerance, border=args.border, cohesion_seed=args.cohesion_seed,
                 figure=fig_tmp, progress=progress)
         report.pop("figure", None)

@@ -38,6 +38,8 @@ NARES_DEFAULT_CELLS = 9280
 NARES_WIND_MAX = 22.0
 NARES_WIND_RAMP = 24 * 3600.0
 NARES_RUN_DURATION = 72 * 3600.0
+#: date of the MODIS image the Nares ice extent was traced from (NaresStrait_06_26_2003_Trimmed.jpg)
+NARES_IMAGE_DATE = "2003-06-26"
 
 
 # ================================================================================ GSHHG (geo extra)
@@ -347,21 +349,29 @@ def nares_scene(
     *,
     seed: int = 0,
     data_dir=None,
-    lloyd_steps: int = 30,
+    lloyd_steps: int | None = None,
     coast_tolerance: float = 0.0,
     boundary_depth: float = 1.0,
     cohesion_seed: int | None = None,
     targets=None,
     figure=None,
     progress=None,
+    **options,
 ):
     """Kane Basin (Nares Strait) as a bonded scene: ``(scene, report)``.
 
     The ice is the traced extent of 2003-06-26 placed on the GSHHG coast (committed masks, see
-    ``experiments/nares/README.md``); cells cut by the coast become fixed boundary particles,
-    cells entirely in the ice are ice particles, cells at the open-water edges (the Kennedy
-    Channel and Smith Sound ends) are kept when at least half ice.  Coordinates: metres from the
-    lower-left corner of the grid (the projected position of that corner is in the provenance).
+    ``experiments/nares/README.md``); cells whose coast-trimmed polygon overlaps the land become
+    fixed boundary particles, cells entirely in the ice are ice particles, cells at the open-water
+    edges (the Kennedy Channel and Smith Sound ends) follow the edge rule.  Coordinates: metres from
+    the lower-left corner of the grid; the provenance records the scene-frame CRS (the Kane Basin
+    projection :data:`KANE_BASIN_PROJ4` with the false easting/northing moved to that corner, so
+    scene ``x, y`` are its projected coordinates), the grid's geotransform and the image date.
+
+    ``lloyd_steps`` (default: the pipeline's cap) and ``options`` (``lloyd_tol``, ``edge_rule``,
+    ``edge_shape``, ``ice_fraction_threshold``, ``keep_floes_apart``, ``bond_dist_tol``,
+    ``bond_min_length``, ``border``) are passed to
+    :func:`seaice_jax.scene.pipeline.build_scene_from_image`.
     """
     from .pipeline import build_scene_from_image
 
@@ -370,14 +380,19 @@ def nares_scene(
     grid = meta["grid"]
     s = float(grid["pixel_size_m"])
     h, w = d["land"].shape
+    if lloyd_steps is not None:
+        options["lloyd_steps"] = lloyd_steps
     scene, rep = build_scene_from_image(
-        d["ice"], n_particles, landmask=d["land"], pixel_size=s, seed=seed, lloyd_steps=lloyd_steps,
+        d["ice"], n_particles, landmask=d["land"], pixel_size=s, seed=seed,
         coast_tolerance=coast_tolerance, boundary_depth=boundary_depth, cohesion_seed=cohesion_seed,
         targets=targets, figure=figure, progress=progress, clean=False,
+        crs=grid["proj4"], geotransform=(float(grid["x_left"]), s, 0.0, float(grid["y_top"]), 0.0, -s),
+        image_date=NARES_IMAGE_DATE,
         provenance={"scene": "nares", "crs_proj4": grid["proj4"],
                     "grid_lower_left_projected_m": f"{grid['x_left']:.3f} {grid['y_top'] - h * s:.3f}",
                     "land_source": meta["land"]["source"], "ice_source": meta["ice"]["source"],
-                    "recommended_wind": "ramp(0, -22 m/s, 24 h) along the channel"})
+                    "recommended_wind": "ramp(0, -22 m/s, 24 h) along the channel"},
+        **options)
     rep["nares"] = {"fit": meta.get("fit", {}), "outline_quality": meta.get("outline_quality", {})}
     return scene, rep
 

@@ -330,3 +330,49 @@ def ice_mask(
         raise SceneError(f"image{src}: no ice after thresholding (threshold = {info.get('threshold')}, "
                          f"{info['ice_pixels_raw']} ice pixels before cleaning, {n_valid} valid pixels)")
     return ice, land, info
+
+
+# ------------------------------------------------------------------------------ floes
+def ice_regions(ice: np.ndarray, grey: np.ndarray | None = None, *, method: str = "mask",
+                open_radius: int = 1) -> tuple[np.ndarray, dict]:
+    """Label the separate ice regions (floes) of an ice mask: ``(labels [H, W] int32, info)``.
+
+    ``labels`` is -1 off the ice, else the region of the pixel.  ``method``:
+
+    * ``"mask"``: the 4-connected components of ``ice`` (regions separated by open water);
+    * ``"floes"``: the image's bright floes apart from the greyer ice around them -- a second Otsu
+      threshold over the ice pixels of ``grey`` (a two-level Otsu: water / thin or broken ice /
+      floes) gives the floes, opened by ``open_radius`` px so that one-pixel bridges do not join
+      two floes; each 4-connected floe is a region, and each 4-connected piece of the remaining
+      ice is a region of its own.  In the Greenland Sea image of 2018-07-12 the first threshold
+      counts the brash between the floes as ice, so the whole mask is one region; the second
+      separates the floes about 10 km across.
+
+    Raises:
+      ConfigError: unknown method, or ``"floes"`` without a grey image (a ready binary mask).
+    """
+    cv2 = _cv2()
+    ice = np.asarray(ice, bool)
+    info: dict = {"method": method}
+    if method == "mask":
+        n, lab = cv2.connectedComponents(ice.astype(np.uint8), connectivity=4)
+        labels = lab.astype(np.int32) - 1
+        info["regions"] = int(n - 1)
+        return labels, info
+    if method != "floes":
+        raise ConfigError(f"floe_regions = {method!r}: expected 'mask' or 'floes'")
+    if grey is None:
+        raise ConfigError("floe_regions = 'floes' needs a grey image (a ready binary mask has no grey levels)")
+    g = np.asarray(grey, dtype=np.float64)
+    t2 = otsu_threshold(g, ice)
+    bright = ice & (g > t2)
+    if open_radius > 0:
+        bright = cv2.morphologyEx(bright.astype(np.uint8), cv2.MORPH_OPEN, _disk(open_radius)).astype(bool)
+    nb, lb = cv2.connectedComponents(bright.astype(np.uint8), connectivity=4)
+    nr, lr = cv2.connectedComponents((ice & ~bright).astype(np.uint8), connectivity=4)
+    labels = np.full(ice.shape, -1, np.int32)
+    labels[bright] = lb[bright] - 1
+    rest = ice & ~bright
+    labels[rest] = (nb - 1) + lr[rest] - 1
+    info.update(floe_threshold=float(t2), floes=int(nb - 1), other_regions=int(nr - 1), regions=int(nb + nr - 2))
+    return labels, info

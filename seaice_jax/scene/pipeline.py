@@ -8,30 +8,26 @@ Coordinates: metres, ``x`` to the right (image columns), ``y`` up (image rows re
 at the lower-left corner of the image (``origin`` shifts it): pixel ``(r, c)`` is the square
 ``[x0 + c s, x0 + (c+1) s] x [y0 + (H-1-r) s, y0 + (H-r) s]`` for pixel size ``s``.
 
-Classification of the cells of the final diagram (each cell clipped to the image box):
+Classification of the cells of the final diagram (:mod:`seaice_jax.scene.classify`): cells inside
+the ice are ice particles; cells with ice whose coast-trimmed polygon overlaps the land are fixed
+boundary particles; cells at an ice/open-water edge follow ``edge_rule`` (default
+``"match_area"``: convex hulls of their ice, best filled first, up to the image's ice area;
+``"threshold"``: every hull at least ``ice_fraction_threshold`` ice; ``"paper"``: boundary
+particles, as in West et al. 2022).
 
-* a cell that holds no ice is dropped;
-* **boundary particle** (fixed): a cell that overlaps both the ice and the land (the land mask,
-  dilated by ``coast_tolerance`` m) -- the paper's rule "cells that intersect the ice extent"
-  for consolidated ice against land; also, with ``border="fixed"``, a cell with ice that touches
-  the image border.  Its polygon is the convex hull of the cell within ``boundary_depth`` mean
-  cell diameters of the ice (a boundary cell over land can be huge; the trim keeps a band along
-  the coast, inside the cell, so it still tiles without overlap);
-* **ice particle**: a cell entirely inside the ice;
-* **ice/open-water edge** (a cell overlapping the ice and open water, not land).  With
-  ``edge_shape="clip"`` (default) the particle is the convex hull of the cell's ice part (inside
-  the cell, so it overlaps nothing), kept if the ice fills at least ``ice_fraction_threshold``
-  (default 0.5) of that hull, else dropped (an ice part made of scattered floes is not one
-  particle; but see the fallback below).  Every cell holds the same ice area (the OT
-  constraint), so a clipped edge particle has the ice area of an interior one.  When the ice of a cell is scattered (the hull test fails),
-  the hull of its largest ice piece is kept instead if that piece passes the same test and holds
-  at least ``min_piece_fraction`` (0.25) of the cell's ice.  With ``edge_shape="cell"`` the whole cell is kept if its
-  ice fraction (ice area / cell area) reaches the threshold (cells at a water edge reach far into
-  the water, where the density is nearly 0, so this keeps spiky cells: for comparison only).
+Bonds (:mod:`seaice_jax.scene.bonding`): every pair of particles sharing an edge longer than
+``bond_min_length`` mean cell diameters (edges coinciding to ``bond_dist_tol`` mean cell diameters),
+except fixed-fixed pairs; with ``keep_floes_apart``, only within one connected ice region of the
+mask (the image's floes start unbonded).
 
-Bonds: every pair of kept cells whose common power-diagram edge survives in both polygons
-(length > 1e-6 of the mean cell diameter), except fixed-fixed pairs.  They are found exactly from
-the diagram's adjacency and passed to :func:`~seaice_jax.scene.build.scene_from_polygons`.
+Lloyd (:func:`seaice_jax.scene.quantize.quantize`) runs until the RMS seed move of a step is at
+most ``lloyd_tol`` mean cell radii, or ``lloyd_steps`` steps (then a ``LloydWarning``); the steps
+and final moves are recorded in the scene's provenance (``lloyd_*``).
+
+Georeferencing (:mod:`seaice_jax.scene.georef`): a GeoTIFF's CRS and geotransform (or the ``crs``
+and ``geotransform`` arguments) are recorded in the provenance as ``crs`` (the scene frame: scene
+``x, y`` are projected coordinates in it), ``crs_wkt``, ``crs_source``, ``geotransform`` and
+``image_date``.  Positions are not changed by it.
 """
 
 from __future__ import annotations
@@ -45,228 +41,12 @@ import numpy as np
 from ..errors import ConfigError, SceneError
 from ..plots import figure_png  # the build's figure (all figures live in seaice_jax.plots)
 from ..state import Scene
+from . import georef as _georef
 from . import image as _image
+from .bonding import BOND_DIST_TOL, BOND_MIN_LENGTH
 from .build import scene_from_polygons
-from .quantize import Density, Quantization, _shapely, mask_to_geometry, quantize
-
-_BORDERS = ("free", "fixed")
-_EDGE_SHAPES = ("cell", "clip")
-
-
-# ================================================================================ classification
-def particles_from_cells(
-    q: Quantization,
-    *,
-    land=None,
-    ice_fraction_threshold: float = 0.5,
-    edge_shape: str = "clip",
-    boundary_depth: float = 1.0,
-    border: str = "free",
-    max_vertices: int = 12,
-    min_piece_fraction: float = 0.25,
-) -> dict:
-    """Classify the cells of a quantization into ice / fixed / dropped and make their polygons.
-
-    Args:
-      q: the :class:`Quantization` of the ice region.
-      land: shapely geometry of the land (m) or None.
-      ice_fraction_threshold, edge_shape, boundary_depth, border: see the module doc.
-      min_piece_fraction: see the module doc (the largest-piece fallback of scattered edge ice).
-      max_vertices: trimmed and clipped polygons (boundary particles, clipped edge cells) are
-        reduced to at most this many vertices (cells kept whole are never changed).
-
-    Returns:
-      dict with ``polygons`` (list of ``[V, 2]`` arrays, CCW, m), ``fixed`` [P] bool, ``cell``
-      [P] index of the source cell, ``bonds`` [B, 2] pairs into ``polygons``, ``kind`` [N cells]
-      str array ('ice', 'edge_ice', 'fixed', 'dropped_water', 'dropped_empty'), ``ice_area``
-      [P] m^2 (particle ∩ ice).
-    """
-    shapely = _shapely()
-    if not 0.0 < ice_fraction_threshold <= 1.0:
-        raise ConfigError(f"ice_fraction_threshold = {ice_fraction_threshold!r}: must lie in (0, 1]")
-    if edge_shape not in _EDGE_SHAPES:
-        raise ConfigError(f"edge_shape = {edge_shape!r}: expected one of {', '.join(_EDGE_SHAPES)}")
-    if border not in _BORDERS:
-        raise ConfigError(f"border = {border!r}: expected one of {', '.join(_BORDERS)}")
-    if not boundary_depth > 0:
-        raise ConfigError(f"boundary_depth = {boundary_depth!r}: must be > 0 (mean cell diameters)")
-    dens: Density = q.density
-    n = len(q.cells)
-    x0, y0, x1, y1 = dens.box
-    scale = max(x1 - x0, y1 - y0)
-    cells = np.empty(n, dtype=object)
-    nonempty = np.array([len(c) >= 3 for c in q.cells])
-    for i in range(n):
-        cells[i] = shapely.Polygon(q.cells[i]) if nonempty[i] else shapely.Polygon()
-    a_cell = shapely.area(cells)
-    a_ice, _, _ = dens.ice_moments(cells)
-    tol = 1e-9
-    has_ice = a_ice > tol * np.maximum(a_cell, 1e-300)
-    if land is not None and not land.is_empty:
-        land_d = Density(land, dens.box, background=0.0) if not _is_empty_in_box(land, dens.box) else None
-    else:
-        land_d = None
-    a_land = land_d.ice_moments(cells)[0] if land_d is not None else np.zeros(n)
-    touches_land = a_land > 1e-7 * np.maximum(a_cell, 1e-300)
-    frac = np.where(a_cell > 0, a_ice / np.maximum(a_cell, 1e-300), 0.0)
-    interior = frac >= 1.0 - 1e-9
-    fixed = has_ice & touches_land
-    if border == "fixed":
-        eps = 1e-9 * scale
-        on_border = np.array([
-            len(c) >= 3 and (c[:, 0].min() <= x0 + eps or c[:, 0].max() >= x1 - eps
-                             or c[:, 1].min() <= y0 + eps or c[:, 1].max() >= y1 - eps) for c in q.cells])
-        fixed |= has_ice & on_border
-    edge = ~fixed & has_ice & ~interior
-    ice = ~fixed & has_ice & interior
-    geoms = cells.copy()
-    r_mean = math.sqrt(dens.ice_area / (math.pi * max(n, 1)))
-    solidity = np.zeros(n)
-    if edge_shape == "clip":
-        idx = np.nonzero(edge)[0]
-        if len(idx):
-            parts = _intersect_pieces(cells[idx], dens)
-            hulls = shapely.convex_hull(parts)
-            ah = shapely.area(hulls)
-            solidity[idx] = np.where(ah > 0, a_ice[idx] / np.maximum(ah, 1e-300), 0.0)
-            # scattered ice: fall back on the hull of the largest piece if that one is solid and big enough
-            for k in np.nonzero(solidity[idx] < ice_fraction_threshold)[0]:
-                pieces = shapely.get_parts(parts[k])
-                if len(pieces) < 2:
-                    continue
-                big = pieces[int(np.argmax(shapely.area(pieces)))]
-                hb = shapely.convex_hull(big)
-                sb = big.area / hb.area if hb.area > 0 else 0.0
-                if sb >= ice_fraction_threshold and big.area >= min_piece_fraction * a_ice[idx[k]]:
-                    hulls[k] = hb
-                    solidity[idx[k]] = sb
-            geoms[idx] = hulls
-        edge_kept = edge & (solidity >= ice_fraction_threshold)
-    else:
-        edge_kept = edge & (frac >= ice_fraction_threshold)
-    kind = np.full(n, "dropped_empty", dtype=object)
-    kind[has_ice] = "dropped_water"
-    kind[ice] = "ice"
-    kind[edge_kept] = "edge_ice"
-    kind[fixed] = "fixed"
-
-    keep = ice | edge_kept | fixed
-    if np.any(fixed):
-        idx = np.nonzero(fixed)[0]
-        band = shapely.buffer(_intersect_pieces(cells[idx], dens), 2.0 * boundary_depth * r_mean, quad_segs=2)
-        geoms[idx] = shapely.convex_hull(shapely.intersection(cells[idx], band))
-    polygons, cell_index, fixed_flags = [], [], []
-    for i in np.nonzero(keep)[0]:
-        g = geoms[i]
-        if g.is_empty or g.geom_type != "Polygon" or g.area <= 1e-9 * a_cell[i]:
-            kind[i] = "dropped_degenerate"
-            continue
-        if g is cells[i]:
-            v = q.cells[i]
-        else:
-            v = reduce_vertices(np.asarray(g.exterior.coords)[:-1], max_vertices)
-        polygons.append(_ccw(v))
-        cell_index.append(i)
-        fixed_flags.append(bool(fixed[i]))
-    cell_index = np.array(cell_index, dtype=np.int64)
-    fixed_flags = np.array(fixed_flags, dtype=bool)
-    bonds = _bonds(q, cell_index, fixed_flags, polygons, r_mean)
-    pg = np.array([shapely.Polygon(p) for p in polygons], dtype=object)
-    ice_area_p = dens.ice_moments(pg)[0] if len(pg) else np.zeros(0)
-    return {
-        "polygons": polygons,
-        "fixed": fixed_flags,
-        "cell": cell_index,
-        "bonds": bonds,
-        "kind": kind.astype(str),
-        "ice_area": ice_area_p,
-        "cell_ice_area": a_ice,
-        "cell_area": a_cell,
-        "cell_land_area": a_land,
-        "cell_solidity": solidity,
-    }
-
-
-def reduce_vertices(v: np.ndarray, max_vertices: int = 12, rel_area: float = 1e-4) -> np.ndarray:
-    """Drop vertices of a convex polygon ``[V, 2]``: first those whose removal costs less than
-    ``rel_area`` of its area (near-collinear points), then the cheapest ones until at most
-    ``max_vertices`` remain.  Removing a vertex of a convex polygon leaves a convex polygon inside
-    it, so a reduced particle never overlaps its neighbours."""
-    v = np.asarray(v, dtype=np.float64)
-    if len(v) < 4:
-        return v
-    total = _area(v)
-
-    def costs(p):
-        a, b, c = np.roll(p, 1, axis=0), p, np.roll(p, -1, axis=0)
-        return 0.5 * np.abs((b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (b[:, 1] - a[:, 1]) * (c[:, 0] - a[:, 0]))
-
-    while len(v) > 3:
-        cst = costs(v)
-        k = int(np.argmin(cst))
-        if len(v) > max_vertices or cst[k] < rel_area * total:
-            v = np.delete(v, k, axis=0)
-        else:
-            break
-    return v
-
-
-def _is_empty_in_box(geom, box) -> bool:
-    shapely = _shapely()
-    return shapely.intersection(geom, shapely.box(*box)).area <= 0
-
-
-def _intersect_pieces(cells, dens: Density):
-    """``cells ∩ ice`` as geometries (union of the intersections with the ice pieces)."""
-    shapely = _shapely()
-    ci, pj = dens.tree.query(cells, predicate="intersects")
-    out = np.empty(len(cells), dtype=object)
-    out[:] = [shapely.Polygon()] * len(cells)
-    if len(ci) == 0:
-        return out
-    inter = shapely.intersection(cells[ci], dens.pieces[pj])
-    order = np.argsort(ci, kind="stable")
-    ci, inter = ci[order], inter[order]
-    starts = np.flatnonzero(np.r_[True, ci[1:] != ci[:-1]])
-    for a, b in zip(starts, np.r_[starts[1:], len(ci)]):
-        parts = inter[a:b]
-        out[ci[a]] = parts[0] if len(parts) == 1 else shapely.union_all(parts)
-    return out
-
-
-def _ccw(v: np.ndarray) -> np.ndarray:
-    v = np.asarray(v, dtype=np.float64)
-    x, y = v[:, 0], v[:, 1]
-    a = 0.5 * np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y)
-    return v if a > 0 else v[::-1].copy()
-
-
-def _bonds(q: Quantization, cell_index, fixed_flags, polygons, r_mean) -> np.ndarray:
-    """Bonds from the diagram's adjacency: kept pairs whose common edge survives in both polygons."""
-    shapely = _shapely()
-    n = len(q.cells)
-    pos = np.full(n, -1, dtype=np.int64)
-    pos[cell_index] = np.arange(len(cell_index))
-    e = q.edges
-    if len(e) == 0:
-        return np.zeros((0, 2), dtype=np.int64)
-    a, b = pos[e[:, 0]], pos[e[:, 1]]
-    ok = (a >= 0) & (b >= 0)
-    a, b, e = a[ok], b[ok], e[ok]
-    ok = ~(fixed_flags[a] & fixed_flags[b])
-    a, b, e = a[ok], b[ok], e[ok]
-    if len(a) == 0:
-        return np.zeros((0, 2), dtype=np.int64)
-    pg = np.array([shapely.Polygon(p) for p in polygons], dtype=object)
-    # common boundary of the two final polygons (robust to clipping and trimming)
-    common = shapely.intersection(shapely.boundary(pg[a]), shapely.boundary(pg[b]), grid_size=None)
-    length = shapely.length(common)
-    ok = length > 1e-6 * 2 * r_mean
-    pairs = np.column_stack([np.minimum(a, b), np.maximum(a, b)])[ok]
-    if len(pairs) == 0:
-        return np.zeros((0, 2), dtype=np.int64)
-    pairs = np.unique(pairs, axis=0)
-    return pairs
+from .classify import particles_from_cells, reduce_vertices  # noqa: F401  (re-exported)
+from .quantize import LLOYD_MAX_STEPS, LLOYD_TOL, Quantization, _shapely, mask_to_geometry, quantize
 
 
 # ================================================================================ the scene
@@ -278,44 +58,66 @@ def build_scene_from_geometry(
     land=None,
     seed: int = 0,
     targets=None,
-    lloyd_steps: int = 30,
+    lloyd_steps: int = LLOYD_MAX_STEPS,
+    lloyd_tol: float = LLOYD_TOL,
     ice_fraction_threshold: float = 0.5,
     edge_shape: str = "clip",
+    edge_rule: str = "match_area",
     boundary_depth: float = 1.0,
     border: str = "free",
+    keep_floes_apart: bool = False,
+    bond_dist_tol: float = BOND_DIST_TOL,
+    bond_min_length: float = BOND_MIN_LENGTH,
     cohesion_seed: int | None = None,
     provenance: dict | None = None,
     progress=None,
     background: float | None = None,
+    ice_area_target: float | None = None,
+    region_labels: np.ndarray | None = None,
 ) -> tuple[Scene, dict, Quantization, dict]:
     """The pipeline from a vector ice region (shapely geometry in metres) to a scene.
 
     Returns ``(scene, report, quantization, classification)``; see
-    :func:`build_scene_from_image` for the arguments and the report.
+    :func:`build_scene_from_image` for the arguments and the report.  ``ice_area_target`` [m^2]:
+    the ice area the ``"match_area"`` edge rule matches (default: the area of ``ice``);
+    ``region_labels``: the ice regions for ``keep_floes_apart`` (default: the polygons of ``ice``).
     """
     _shapely()  # a clear error now if shapely is missing
     t0 = time.perf_counter()
     n_particles = _check_count(n_particles)
-    q = quantize(ice, n_particles, box=box, seed=seed, targets=targets, lloyd_steps=lloyd_steps,
+    q = quantize(ice, n_particles, box=box, seed=seed, targets=targets, lloyd_steps=lloyd_steps, lloyd_tol=lloyd_tol,
                  progress=progress, background=background)
     t1 = time.perf_counter()
     cl = particles_from_cells(q, land=land, ice_fraction_threshold=ice_fraction_threshold, edge_shape=edge_shape,
-                              boundary_depth=boundary_depth, border=border)
+                              edge_rule=edge_rule, boundary_depth=boundary_depth, border=border,
+                              keep_floes_apart=keep_floes_apart, bond_dist_tol=bond_dist_tol,
+                              bond_min_length=bond_min_length, ice_area_target=ice_area_target,
+                              region_labels=region_labels)
     if not cl["polygons"]:
         raise SceneError("no particle: every cell was dropped (too few cells for the ice, or a threshold too high)")
     if not np.any(~cl["fixed"]):
         raise SceneError(f"no free ice particle: all {len(cl['polygons'])} particles are fixed boundary cells "
                          "(request more particles)")
+    info = q.info
     prov = {
         "builder": "seaice_jax.scene.pipeline",
         "n_particles_requested": n_particles,
         "seed": seed,
-        "targets": q.info["targets"],
-        "lloyd_steps": q.info["lloyd_steps"],
+        "targets": info["targets"],
+        "lloyd_steps": info["lloyd_steps"],
+        "lloyd_max_steps": info["lloyd_max_steps"],
+        "lloyd_tol": f"{info['lloyd_tol']:g}",
+        "lloyd_converged": "yes" if info["lloyd_converged"] else "no",
+        "lloyd_rms_move_over_radius": _fmt(info["lloyd_rms_move_over_radius"]),
+        "lloyd_max_move_over_radius": _fmt(info["lloyd_max_move_over_radius"]),
         "ice_fraction_threshold": ice_fraction_threshold,
         "edge_shape": edge_shape,
+        "edge_rule": edge_rule,
         "boundary_depth": boundary_depth,
         "border": border,
+        "keep_floes_apart": "yes" if keep_floes_apart else "no",
+        "bond_dist_tol_m": f"{bond_dist_tol * 2 * info['mean_cell_radius_m']:.6g}",
+        "bond_min_length_m": f"{bond_min_length * 2 * info['mean_cell_radius_m']:.6g}",
         "box_m": " ".join(f"{v:.6g}" for v in box),
     }
     prov.update(provenance or {})
@@ -326,6 +128,10 @@ def build_scene_from_geometry(
     report = _report(q, cl, scene, targets)
     report["seconds"] = {"quantize": t1 - t0, "classify_and_scene": t2 - t1, "total": t2 - t0}
     return scene, report, q, cl
+
+
+def _fmt(v) -> str:
+    return "none" if v is None else f"{v:.4g}"
 
 
 def _check_count(n) -> int:
@@ -370,6 +176,7 @@ def _report(q: Quantization, cl: dict, scene: Scene, targets) -> dict:
         "vertices_max": int(nv.max()),
         "vertices_mean": float(nv.mean()),
         "background_density": dens.background,
+        "edge": dict(cl.get("edge_info", {})),
         "quantize": dict(q.info),
     }
     if targets is not None and not (isinstance(targets, str) and targets == "uniform"):
@@ -445,12 +252,21 @@ def build_scene_from_image(
     invert: bool = False,
     clean=True,
     targets=None,
-    lloyd_steps: int = 30,
+    lloyd_steps: int = LLOYD_MAX_STEPS,
+    lloyd_tol: float = LLOYD_TOL,
     ice_fraction_threshold: float = 0.5,
     edge_shape: str = "clip",
+    edge_rule: str = "match_area",
     boundary_depth: float = 1.0,
     coast_tolerance: float = 0.0,
     border: str = "free",
+    keep_floes_apart: bool = False,
+    floe_regions: str = "mask",
+    bond_dist_tol: float = BOND_DIST_TOL,
+    bond_min_length: float = BOND_MIN_LENGTH,
+    crs: str | None = None,
+    geotransform=None,
+    image_date: str | None = None,
     cohesion_seed: int | None = None,
     figure: str | Path | None = None,
     provenance: dict | None = None,
@@ -473,17 +289,36 @@ def build_scene_from_image(
       clean: mask cleaning (see :func:`seaice_jax.scene.image.clean_mask`): True, False or kwargs.
       targets: None (equal ice areas) or an area distribution (see
         :func:`seaice_jax.scene.quantize.area_fractions`).
-      lloyd_steps: maximum Lloyd steps.
-      ice_fraction_threshold, edge_shape, boundary_depth, border: the classification (module doc).
+      lloyd_steps: cap on the Lloyd steps (default 200); ``lloyd_tol``: Lloyd stops when the RMS
+        seed move of a step is at most this many mean cell radii (default 0.01).  A
+        ``LloydWarning`` says when the cap is reached first.
+      ice_fraction_threshold: lowest ice fraction (0-1) of a kept edge particle.
+      edge_shape: "clip" (edge particles are the convex hull of their cell's ice) or "cell".
+      edge_rule: "match_area" (default), "threshold" or "paper" (see
+        :mod:`seaice_jax.scene.classify`).
+      boundary_depth: boundary particles reach this many mean cell diameters beyond the ice.
+      border: "free" or "fixed" (cells with ice on the image border become boundary particles).
       coast_tolerance: land is dilated by this distance [m] before classification (a cell within
         it of the coast is a boundary particle; for coasts placed by an imperfect fit).
+      keep_floes_apart: bond only particles whose ice lies mostly in the same ice region (the
+        floes the image shows start as separate bonded floes).  Default False.
+      floe_regions: the regions of ``keep_floes_apart`` (:func:`seaice_jax.scene.image.ice_regions`):
+        "mask" (default: the connected components of the Otsu mask before cleaning, i.e. ice
+        separated by open water) or "floes" (bright floes apart from the greyer ice around them,
+        by a second Otsu threshold over the ice).
+      bond_dist_tol, bond_min_length: shared-edge tolerance and shortest bonded edge, in mean
+        cell diameters (defaults 1e-6 and 1e-4; :mod:`seaice_jax.scene.bonding`).
+      crs, geotransform: the image's CRS (PROJ string or ``EPSG:<code>``) and GDAL geotransform;
+        default: read from a GeoTIFF file.  ``image_date``: ``YYYY-MM-DD`` (default: an 8-digit
+        date in the file name).  Recorded in the provenance (:mod:`seaice_jax.scene.georef`).
       figure: path of a Figure-2-like PNG (image, mask, diagram, particles) to write.
       provenance: extra key/value strings recorded in the scene.
 
     Returns:
       ``(scene, report)``.  The report holds the threshold, the ice fraction over non-land
       pixels, particle counts, the captured ice fraction ``captured_fraction`` (ice particles ∩
-      ice / mask ice area), the area coefficients of variation, bond and vertex counts, timings.
+      ice / mask ice area), the area coefficients of variation, bond and vertex counts, the Lloyd
+      steps and moves, timings.
 
     Raises:
       ConfigError: unreadable file, bad argument.  SceneError: no ice, mask of another size,
@@ -517,16 +352,38 @@ def build_scene_from_image(
             "coast_tolerance_m": coast_tolerance}
     if isinstance(image, (str, Path)):
         prov["image"] = Path(image).name
+        gt_file = _georef.read_geotiff(image)
+        if gt_file is not None:
+            crs = gt_file["crs_source"] if crs is None else crs
+            geotransform = gt_file["geotransform"] if geotransform is None else geotransform
+        image_date = _georef.date_from_name(image) if image_date is None else image_date
     if isinstance(landmask, (str, Path)):
         prov["landmask"] = Path(landmask).name
+    try:
+        prov.update(_georef.scene_georeference(crs_source=crs, geotransform=geotransform, shape=(h, w),
+                                               pixel_size=s, origin=(x0, y0), image_date=image_date))
+    except ValueError as e:
+        raise ConfigError(str(e)) from None
+    labels = None
+    if keep_floes_apart:
+        raw, _, _ = _image.ice_mask(img, landmask=landmask, threshold=threshold, invert=invert, clean=False)
+        grey = None if img.dtype == bool else _image.to_grey(img)
+        if grey is not None and invert:
+            grey = 1.0 - grey
+        labels, rinfo = _image.ice_regions(raw, grey, method=floe_regions)
+        info["floe_regions"] = rinfo
+        prov["floe_regions"] = f"{floe_regions} ({rinfo['regions']} regions)"
     prov.update(provenance or {})
     t1 = time.perf_counter()
     scene, report, q, cl = build_scene_from_geometry(
         geom, n_particles, box=box, land=land_geom, seed=seed, targets=targets, lloyd_steps=lloyd_steps,
-        ice_fraction_threshold=ice_fraction_threshold, edge_shape=edge_shape, boundary_depth=boundary_depth,
-        border=border, cohesion_seed=cohesion_seed, provenance=prov, progress=progress)
+        lloyd_tol=lloyd_tol, ice_fraction_threshold=ice_fraction_threshold, edge_shape=edge_shape,
+        edge_rule=edge_rule, boundary_depth=boundary_depth, border=border, keep_floes_apart=keep_floes_apart,
+        bond_dist_tol=bond_dist_tol, bond_min_length=bond_min_length, cohesion_seed=cohesion_seed,
+        provenance=prov, progress=progress, ice_area_target=info["ice_pixels_raw"] * s * s, region_labels=labels)
     report = {"mask": info, "pixel_size_m": s, **report}
     report["mask_ice_area_m2"] = n_ice_px * s * s
+    report["georeference"] = {k: prov[k] for k in ("crs", "crs_source", "geotransform", "image_date") if k in prov}
     report["seconds"]["mask"] = t1 - t0
     report["seconds"]["total"] = time.perf_counter() - t0
     if figure is not None:

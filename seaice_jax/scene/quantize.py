@@ -38,6 +38,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
+import warnings
 
 import numpy as np
 import scipy.sparse as sp
@@ -491,6 +492,16 @@ def fit_powerlaw_exponent(areas, a_min: float, a_max: float) -> float:
 
 
 # ================================================================================ Lloyd
+#: default cap on the Lloyd steps of :func:`quantize`
+LLOYD_MAX_STEPS = 200
+#: default Lloyd tolerance: RMS seed move of one step, in mean cell radii
+LLOYD_TOL = 0.01
+
+
+class LloydWarning(UserWarning):
+    """Lloyd's algorithm stopped at its step cap before reaching its tolerance."""
+
+
 @dataclasses.dataclass
 class Quantization:
     """Result of :func:`quantize`.
@@ -541,8 +552,8 @@ def quantize(
     box,
     seed: int = 0,
     targets=None,
-    lloyd_steps: int = 30,
-    lloyd_tol: float = 1e-3,
+    lloyd_steps: int = LLOYD_MAX_STEPS,
+    lloyd_tol: float = LLOYD_TOL,
     tol: float = 1e-4,
     step_tol: float = 1e-2,
     background: float | None = None,
@@ -559,8 +570,12 @@ def quantize(
       seed: random seed of the initial seeds and of the target shuffle.
       targets: target distribution of the ice areas (see :func:`area_fractions`).
       lloyd_steps: maximum number of Lloyd steps (0: random seeds, only the OT solve).
-      lloyd_tol: stop Lloyd when the largest seed move is below ``lloyd_tol`` times the mean
-        cell radius ``sqrt(A_ice / (pi n))``.
+      lloyd_tol: Lloyd has converged when the root-mean-square seed move of a step is at most
+        ``lloyd_tol`` mean cell radii ``r = sqrt(A_ice / (pi n))`` (dimensionless; default
+        :data:`LLOYD_TOL`).  The largest single move is recorded too but not used (one seed at a
+        ragged ice edge can hop between two nearly equal positions for ever).  If the cap
+        ``lloyd_steps`` is reached first a :class:`LloydWarning` says so; ``info`` records the
+        steps, the final moves and ``lloyd_converged`` either way.
       tol: final relative mass tolerance of every cell; ``step_tol`` the one of Lloyd steps.
       background: density outside the ice (see :class:`Density`); default: such that the whole
         non-ice part of the box holds 5 % of one mean cell's mass (``0.05 A_ice / (n A_other)``),
@@ -596,10 +611,11 @@ def quantize(
     r_mean = math.sqrt(density.ice_area / (math.pi * n))
     stats: dict = {}
     w = None
-    moves = []
+    moves, rms_moves = [], []
     x0, y0, x1, y1 = density.box
+    converged = False
     step = 0
-    for step in range(int(lloyd_steps)):
+    for step in range(1, int(lloyd_steps) + 1):
         w, diag, polys, m, mx, my, ice, ab, rel = solve_weights(x, nu, density, weights=w, tol=step_tol, stats=stats)
         c = np.column_stack([mx / m, my / m])
         s = 1.0
@@ -608,22 +624,32 @@ def quantize(
             if np.all((xn[:, 0] > x0) & (xn[:, 0] < x1) & (xn[:, 1] > y0) & (xn[:, 1] < y1)):
                 break
             s *= 0.75
-        move = float(np.max(np.linalg.norm(xn - x, axis=1)))
-        moves.append(move / r_mean)
+        d = np.linalg.norm(xn - x, axis=1)
+        moves.append(float(d.max()) / r_mean)
+        rms_moves.append(float(np.sqrt(np.mean(d * d))) / r_mean)
         x = xn
         if progress is not None:
-            progress(step, {"max_move_over_radius": move / r_mean, "rel_mass_error": rel})
-        if move <= lloyd_tol * r_mean:
-            step += 1
+            progress(step - 1, {"max_move_over_radius": moves[-1], "rms_move_over_radius": rms_moves[-1],
+                                "rel_mass_error": rel})
+        if rms_moves[-1] <= lloyd_tol:
+            converged = True
             break
-    else:
-        step = int(lloyd_steps)
+    if int(lloyd_steps) > 0 and not converged:
+        warnings.warn(LloydWarning(
+            f"Lloyd did not converge in {int(lloyd_steps)} steps: the last step moved the seeds by "
+            f"{rms_moves[-1]:.3g} mean cell radii (RMS; largest {moves[-1]:.3g}), above lloyd_tol = {lloyd_tol:g} "
+            "(raise lloyd_steps, or accept the diagram as it is)"), stacklevel=2)
     w, diag, polys, m, mx, my, ice, ab, rel = solve_weights(x, nu, density, weights=w, tol=tol, stats=stats)
     cells = _final_cells(diag, density)
     info = {
         "n": n,
-        "lloyd_steps": step,
+        "lloyd_steps": step if int(lloyd_steps) > 0 else 0,
+        "lloyd_max_steps": int(lloyd_steps),
+        "lloyd_tol": float(lloyd_tol),
+        "lloyd_converged": bool(converged),
+        "lloyd_rms_move_over_radius": rms_moves[-1] if rms_moves else None,
         "lloyd_max_move_over_radius": moves[-1] if moves else None,
+        "lloyd_rms_move_history": rms_moves,
         "rel_mass_error_max": float(np.max(np.abs(m - nu) / nu)),
         "newton_iterations": stats.get("newton_iterations", 0),
         "diagram_evaluations": stats.get("diagram_evaluations", 0),
