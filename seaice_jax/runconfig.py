@@ -384,6 +384,6 @@ def from_dict(data: dict, path: str | Path) -> RunSpec:
         integrator=run.get("integrator", "verlet"),
         out=None if out is None else str(out),
         force=bool(run.get("force", False)),
-        frames_per_chunk=int(run.get("frames_per_chunk", 8)),
+        frames_per_chunk=int(run.get("frames_per_chunk", 1)),  # progress per frame
         source=str(path),
     )

@@ -10,17 +10,24 @@ from seaice_jax import runconfig
 from seaice_jax.cli import main
 
 
-def test_default_scene_runs_and_summarises(tmp_path, capsys):
+def test_default_scene_runs_breaks_and_summarises(tmp_path, capsys):
+    """The main job (issue 15, item 1): the default run, as shipped, breaks ice -- the sheet is a
+    cantilever from its coast under a wind along it, and the bending stress at the coast passes the
+    Mohr-Coulomb strength within the first hour -- and says what broke."""
     out = tmp_path / "default.nc"
     summ = tmp_path / "s.json"
-    rc = main(["run", "--hours", "1", "--out", str(out), "--quiet", "--summary-json", str(summ)])
+    rc = main(["run", "--out", str(out), "--quiet", "--summary-json", str(summ)])
     assert rc == 0
     err = capsys.readouterr().err
     assert "summary:" in err and "particle_steps_per_s" in err and "physics: beam bonds" in err
+    assert "contact" in err and "fracture" in err and "what broke: " in err
     s = json.loads(summ.read_text())
-    assert s["simulated_h"] == pytest.approx(1.0) and s["particles"] == 450
+    assert s["simulated_h"] == pytest.approx(1.5) and s["particles"] == 200
+    assert s["broken_bonds"] > 0 and s["first_break_h"] <= 1.0
     traj = sj.read_trajectory(out)
-    assert traj.times[-1] == pytest.approx(3600.0)
+    assert traj.times[-1] == pytest.approx(5400.0)
+    # the ice has left the coast: its mean speed is of the order of the free drift (a few % of the wind)
+    assert 0.1 < s["mean_speed_m_s"] < 1.0
 
 
 def _write(tmp_path, text):

@@ -52,7 +52,8 @@ def add_run_parser(sub):
                    "wall seconds, and when the run ends or stops)")
     p.add_argument("--checkpoint-every", type=float, default=600.0, help="wall seconds between restart points (default 600)")
     p.add_argument("--frames-per-chunk", type=int, help="frames per compiled chunk: the host checks, writes "
-                   "and reports progress once per chunk (default: the config's run.frames_per_chunk, else 8)")
+                   "and reports progress once per chunk (default: the config's run.frames_per_chunk, else 1: "
+                   "progress per frame)")
     p.add_argument("--resume", help="continue the run saved in this checkpoint file to its end time (same "
                    "dt, frames and buffers); writes a new output file (--out)")
     p.add_argument("--restart", metavar="RUN.nc[:FRAME]", help="continue the run (single or ensemble) in this "
@@ -107,12 +108,37 @@ def check_outputs(args, out, out_flag: str):
             runconfig.check_output(path, True, flag)
 
 
+#: XLA's persistent compilation cache of the command line (``SEAICE_JAX_CACHE``: a folder, or "off")
+DEFAULT_COMPILE_CACHE = Path.home() / ".cache" / "seaice_jax" / "xla"
+
+
+def use_compile_cache() -> str | None:
+    """The command line (an application; the library never does this) keeps compiled programs in
+    XLA's persistent cache, so a second run of the same scene and settings skips most of its
+    compile (on 2 CPU cores a contact + fracture chunk takes 20-40 s to compile).  The folder is
+    ``$SEAICE_JAX_CACHE`` (``off``: no cache), default ``~/.cache/seaice_jax/xla``.  A cached
+    program is the same executable: results do not change."""
+    import os
+
+    where = os.environ.get("SEAICE_JAX_CACHE", str(DEFAULT_COMPILE_CACHE))
+    if where.lower() in ("off", "none", "0", ""):
+        return None
+    try:
+        Path(where).mkdir(parents=True, exist_ok=True)
+    except OSError:
+        return None  # an unwritable cache folder only costs compile time
+    jax.config.update("jax_compilation_cache_dir", where)
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+    return where
+
+
 def run_config(args, spec):
     """The Config of a parsed run configuration under the CLI's ``--precision`` and
     ``--frames-per-chunk`` (float64 is switched on here: the application, not the library, chooses)."""
     precision = args.precision or spec.precision or "float64"
     if precision == "float64":
         jax.config.update("jax_enable_x64", True)
+    use_compile_cache()
     config = spec.config(precision)
     if args.frames_per_chunk is not None:
         if args.frames_per_chunk < 1:
@@ -220,6 +246,7 @@ def run_command(args) -> int:
         "max_speed_m_s": float(speed[free].max()) if free.any() else 0.0,
         "mean_speed_m_s": float(speed[free].mean()) if free.any() else 0.0,
     }
+    summary.update(_what_broke(traj))
     print("summary:", file=sys.stderr)
     for k, v in summary.items():
         if k != "chunks":  # per-chunk timings go to --summary-json only
@@ -227,6 +254,32 @@ def run_command(args) -> int:
     if args.summary_json:
         Path(args.summary_json).write_text(json.dumps(summary, indent=2))
     return 0
+
+
+def _what_broke(traj) -> dict:
+    """What broke, from the frames: bonds broken, when the first broke, the floes at the end (bonded
+    clusters of free particles; single particles counted apart) -- printed as one line."""
+    real = np.asarray(traj.scene.bond_active)
+    broken = (real[None] & ~np.asarray(traj.bond_intact)).sum(axis=1)
+    out = {"first_break_h": None, "floes": None, "single_particle_floes": None}
+    if broken[-1] > 0:
+        k = int(np.argmax(broken > 0))
+        out["first_break_h"] = float(traj.times[k] / 3600.0)  # the first frame that shows a broken bond
+    if "floe_id" in traj.diagnostics:
+        free = np.asarray(traj.scene.active) & ~np.asarray(traj.scene.fixed)
+        ids = np.asarray(traj.diagnostics["floe_id"][-1])[free]
+        ids = ids[ids >= 0]
+        if ids.size:
+            _, sizes = np.unique(ids, return_counts=True)
+            out["floes"], out["single_particle_floes"] = int(sizes.size), int((sizes == 1).sum())
+    if broken[-1] == 0:
+        msg = f"nothing broke: all {int(real.sum())} bonds intact after {traj.times[-1] / 3600:.3g} h"
+    else:
+        msg = (f"{int(broken[-1])} of {int(real.sum())} bonds broke (the first by t = {out['first_break_h']:.3g} h)")
+        if out["floes"] is not None:
+            msg += f"; the ice is now {out['floes']} floes ({out['single_particle_floes']} of one particle)"
+    print(f"what broke: {msg}", file=sys.stderr)
+    return out
 
 
 def _restart_source(text: str) -> tuple[Path, int]:
