@@ -284,7 +284,6 @@ def _sq(x, y, s=1000.0):
 
 _WIND = sj.Forcing(wind=sj.forcing.constant(10.0, 0.0))
 _BUILD = "needs a check in scene/build.py (issue 15; reported to the lead)"
-_IMAGE = "scene/image.read_image says 'no such file' for a folder (issue 15; reported)"
 
 API_CASES = [
     # id, call, what the message must say, xfail reason (a check outside this engineer's files)
@@ -328,7 +327,7 @@ API_CASES = [
      _BUILD),
     ("read-trajectory-missing", lambda: sj.read_trajectory("nothere.nc"), "nothere.nc' does not exist", None),
     ("read-scene-directory", lambda: sj.read_scene(Path.cwd()), "is a directory", None),
-    ("read-image-directory", lambda: read_image(Path.cwd()), "is a directory", _IMAGE),
+    ("read-image-directory", lambda: read_image(Path.cwd()), "is a directory", None),
 ]
 
 

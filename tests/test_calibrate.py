@@ -89,6 +89,7 @@ def test_root_implicit_derivative_matches_fd():
 
 
 # ----------------------------------------------------------------------------- elastic response
+@pytest.mark.slow  # over 30 s on 2 CPU cores: long physics runs (issue 15, item 3)
 def test_modulus_exactly_linear_in_E_b_and_solve_converged(small):
     spec, prob = small
     p = sj.Params()
@@ -143,6 +144,7 @@ def test_voigt_estimate_on_triangular_lattice():
 
 
 # ----------------------------------------------------------------------------- gradients
+@pytest.mark.slow  # over 30 s on 2 CPU cores: long physics runs (issue 15, item 3)
 def test_gradients_match_central_differences(small):
     """d(modulus, Poisson ratio, tensile and compressive strength) / d(log parameter) by reverse
     mode (implicit through the linear solve and the root) against central differences, float64,
@@ -210,6 +212,7 @@ def fitted(small):
     return res, targets, lines
 
 
+@pytest.mark.slow  # over 30 s on 2 CPU cores: long physics runs (issue 15, item 3)
 def test_fit_from_a_factor_two_away(fitted):
     res, targets, lines = fitted
     print("\n".join(lines[-3:]))
@@ -265,6 +268,7 @@ def test_fitted_toml_is_a_run_configuration(small, fitted, tmp_path):
     assert "not determined: sigma_Nc" in text and "tension: decided by the tension_cutoff branch" in text
 
 
+@pytest.mark.slow  # over 30 s on 2 CPU cores: long physics runs (issue 15, item 3)
 def test_calibrate_command(tmp_path, capsys, monkeypatch):
     monkeypatch.chdir(tmp_path)  # [output] names are relative to the current directory
     cfg = tmp_path / "small.toml"

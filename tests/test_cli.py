@@ -68,6 +68,7 @@ def test_missing_config_file(capsys):
     assert "does not exist" in capsys.readouterr().err
 
 
+@pytest.mark.slow  # over 30 s on 2 CPU cores: long physics runs (issue 15, item 3)
 def test_dt_above_estimate_refused_then_forced(tmp_path, capsys):
     cfg = _write(tmp_path, '[scene]\nbuiltin = "sheet"\n[scene.sheet]\nnx = 6\nny = 4\n'
                            '[wind]\nkind = "constant"\nvelocity = [20.0, 0.0]\n')
@@ -82,6 +83,7 @@ def test_dt_above_estimate_refused_then_forced(tmp_path, capsys):
     assert sj.read_trajectory(out).n_frames >= 1
 
 
+@pytest.mark.slow  # over 30 s on 2 CPU cores: long physics runs (issue 15, item 3)
 def test_a_scene_file_runs_from_the_cli(tmp_path, capsys, monkeypatch):
     """``seaice-jax run SCENE.nc`` runs an ``init``-ed scene (fracture and contact on, the wind given);
     a run's output given as a scene is refused (it would silently restart from t = 0), and so is a

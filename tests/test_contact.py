@@ -154,6 +154,7 @@ def test_buffers_sized_from_the_scene():
 
 
 # ----------------------------------------------------------------------------- conservation
+@pytest.mark.slow  # over 30 s on 2 CPU cores: long physics runs (issue 15, item 3)
 def test_collision_conserves_momentum_and_loses_energy():
     """An off-centre collision of two rotated free floes (Table 1: ridging, zeta_r = 1, friction):
     linear and angular momentum (about the origin, 5 km away) to 1e-10 relative, KE never above its
@@ -317,6 +318,7 @@ def test_coulomb_limit_sliding_along_a_wall(push):
 
 
 # ----------------------------------------------------------------------------- gradients
+@pytest.mark.slow  # over 30 s on 2 CPU cores: long physics runs (issue 15, item 3)
 def test_gradients_match_finite_differences():
     """jax.grad through a short elastic-contact run (the pure, jitted ``simulate``) against central
     finite differences in float64: a floe pressed by wind on a fixed floe near its steady overlap,
@@ -406,6 +408,7 @@ def _pushed_squares():
     return scene, sj.Params(), forcing, base, dict(duration=1200.0, dt=0.3, output_interval=100.0)
 
 
+@pytest.mark.slow  # over 30 s on 2 CPU cores: long physics runs (issue 15, item 3)
 def test_run_grows_buffers_and_redoes_the_chunk(capfd):
     """Capacities and skin that are too small are grown by ``run`` (the user is told on stderr);
     the result equals a run that had enough room from the start."""
@@ -423,6 +426,7 @@ def test_run_grows_buffers_and_redoes_the_chunk(capfd):
     np.testing.assert_array_equal(grown.bond_intact, ok.bond_intact)
 
 
+@pytest.mark.slow  # over 30 s on 2 CPU cores: long physics runs (issue 15, item 3)
 def test_run_grows_the_full_clip_buffer(capfd, monkeypatch):
     """With the slab clip listing one edge per polygon, every touching pair of squares (three slab
     edges each) takes the full clip: a one-slot full-clip buffer overflows, grows, the chunk is redone,
@@ -477,6 +481,7 @@ def test_stable_dt_is_stable():
         assert np.all(ke <= ke[0] * 1.05)
 
 
+@pytest.mark.slow  # over 30 s on 2 CPU cores: long physics runs (issue 15, item 3)
 def test_separating_axis_rejection_changes_nothing(monkeypatch):
     """The contact loads and the advanced history of a pressed pack (floes touching, overlapping and
     apart) are bit for bit the same with the rejection before the clip as with the clip on every
@@ -516,6 +521,7 @@ def test_separating_axis_rejection_changes_nothing(monkeypatch):
         np.testing.assert_array_equal(np.asarray(getattr(h1, name)), np.asarray(getattr(h0, name)), err_msg=name)
 
 
+@pytest.mark.slow  # over 30 s on 2 CPU cores: long physics runs (issue 15, item 3)
 def test_slab_clip_equals_the_full_clip_in_a_pressed_pack(monkeypatch):
     """The contact loads and history of a pressed pack with the clip restricted to the edges meeting
     each pair's overlap slab (the default) equal those with every pair clipped on all its edges (the

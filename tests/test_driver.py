@@ -42,6 +42,7 @@ def whole(tmp_path_factory):
     return sj.run(sheet, PARAMS, forcing, duration=1000.0, out=out, config=config, **RUN)
 
 
+@pytest.mark.slow  # over 30 s on 2 CPU cores: long physics runs (issue 15, item 3)
 def test_restart_from_output_equals_the_uninterrupted_run(whole, tmp_path):
     """A run of 2T equals a run of T restarted from its output for T, bit for bit (item 2)."""
     sheet, forcing, config = _breaking_sheet()
@@ -69,6 +70,7 @@ def test_restart_refuses_what_it_cannot_continue(tmp_path):
         driver.restart(scene_file)
 
 
+@pytest.mark.slow  # over 30 s on 2 CPU cores: long physics runs (issue 15, item 3)
 def test_contact_ensemble_members_equal_their_single_runs(whole):
     """Three members over the paper's three cohesion ranges (scaled down to break this small
     sheet), fracture and contact on, one compiled vmapped rollout: each member equals the same
@@ -91,6 +93,7 @@ def test_contact_ensemble_members_equal_their_single_runs(whole):
         np.testing.assert_allclose(trajs[m].velocities, single.velocities, rtol=0, atol=1e-11)
 
 
+@pytest.mark.slow  # over 30 s on 2 CPU cores: long physics runs (issue 15, item 3)
 def test_ensemble_output_has_a_member_dimension_and_restarts(tmp_path):
     """The ensemble's output holds every member along ``member`` with the varied values, reads
     back per member, and an ensemble restarted from its frame 1 ends where the whole one ends."""
@@ -114,6 +117,7 @@ def test_ensemble_output_has_a_member_dimension_and_restarts(tmp_path):
         np.testing.assert_array_equal(a.positions[-1], b.positions[-1])
 
 
+@pytest.mark.slow  # over 30 s on 2 CPU cores: long physics runs (issue 15, item 3)
 def test_an_interrupt_finishes_the_chunk_and_keeps_the_output(whole, tmp_path):
     """SIGINT during a chunk (sent here by the loop's own per-chunk hook, so the timing is
     deterministic): the chunk in flight is finished and written, the file is closed and readable,

@@ -151,6 +151,7 @@ def test_nonlocal_stress_of_one_bond_uses_area_times_thickness():
     assert np.all(np.asarray(sig0) == 0)
 
 
+@pytest.mark.slow  # over 30 s on 2 CPU cores: long physics runs (issue 15, item 3)
 def test_stress_patch_hexagonal_matches_boundary_traction():
     """Issue check 1 (regular lattice): every interior particle's stress within 5% of the macroscopic
     stress measured as boundary force / boundary length / thickness, symmetric."""
@@ -455,6 +456,7 @@ def crack_angle(scene, traj):
     return math.degrees(math.atan2(abs(axis[1]), abs(axis[0]))), int(sep.sum())
 
 
+@pytest.mark.slow  # over 30 s on 2 CPU cores: long physics runs (issue 15, item 3)
 def test_specimen_tension_cracks_perpendicular_to_the_load():
     scene, left, right, W, H = specimen()
     traj = pull(scene, left, right, W, +1.0, rate=4e-7, strain=1.2e-3)
@@ -492,6 +494,7 @@ def test_specimen_compression_fails():
 
 
 # ----------------------------------------------------------------------------- 4. after fracture
+@pytest.mark.slow  # over 30 s on 2 CPU cores: long physics runs (issue 15, item 3)
 def test_fully_broken_scene_moves_like_unbonded_particles():
     """Every bond broken from the start: the run is finite and identical to the same particles with
     no bonds at all (free drift)."""
@@ -555,6 +558,7 @@ def _gradient_setup():
     return scene, cfg, J
 
 
+@pytest.mark.slow  # over 30 s on 2 CPU cores: long physics runs (issue 15, item 3)
 def test_gradients_before_failure_match_finite_differences():
     """Issue check 5: fracture on, ice loaded but nothing broken: reverse-mode gradients of a quantity
     that includes the non-local stress match central differences (float64)."""

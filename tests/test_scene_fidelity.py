@@ -82,6 +82,7 @@ def greenland():
     return q, ice, raw, land
 
 
+@pytest.mark.slow  # over 30 s on 2 CPU cores: long physics runs (issue 15, item 3)
 @needs_shared
 def test_greenland_edge_rules_against_otsu(greenland):
     q, ice, raw, land = greenland
@@ -136,6 +137,7 @@ def _fixed_polygons(scene):
     return [p for p, f in zip(polygons_of(scene), s.fixed[s.active]) if f]
 
 
+@pytest.mark.slow  # over 30 s on 2 CPU cores: long physics runs (issue 15, item 3)
 def test_nares_fixed_particles_touch_the_land_mask(nares_small):
     scene, rep = nares_small
     d = fidelity.land_distance(_fixed_polygons(scene), coast.load_nares()["land"], pixel_size=250.0)
@@ -144,6 +146,7 @@ def test_nares_fixed_particles_touch_the_land_mask(nares_small):
     check_bonds(scene)
 
 
+@pytest.mark.slow  # over 30 s on 2 CPU cores: long physics runs (issue 15, item 3)
 def test_nares_fixed_particles_within_1km_of_gshhg(nares_small):
     pytest.importorskip("roaring_landmask")
     pytest.importorskip("pyproj")

@@ -338,6 +338,7 @@ def test_nares_committed_masks_and_small_scene():
     assert rep["area_cv_interior"] < 0.1
 
 
+@pytest.mark.slow  # over 30 s on 2 CPU cores: long physics runs (issue 15, item 3)
 @needs_shared
 def test_baffin_captured_fraction_grows():
     res = []

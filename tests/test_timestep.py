@@ -88,6 +88,7 @@ def test_forced_divergence_stops_with_message_and_keeps_output(default_scene, tm
     assert on_disk.times[-1] < err.time
 
 
+@pytest.mark.slow  # over 30 s on 2 CPU cores: long physics runs (issue 15, item 3)
 def test_float32_agrees_with_float64_on_the_default_scene(default_scene):
     """Measured (6 h of the default scene, dt = 0.7 s, 31k steps): max |x32 - x64| / max |x64|
     = 4.2e-7 (1.5e-6 over 12 h).  Before the bond extension was written without cancellation (bonds._kinematics)

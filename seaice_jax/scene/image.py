@@ -42,6 +42,8 @@ def read_image(path) -> np.ndarray:
     """
     cv2 = _cv2()
     p = Path(path)
+    if p.is_dir():
+        raise ConfigError(f"image = {str(path)!r}: is a directory, expected an image file")
     if not p.is_file():
         raise ConfigError(f"image = {str(path)!r}: no such file")
     log = cv2.utils.logging
