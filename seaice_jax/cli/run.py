@@ -263,8 +263,11 @@ def _what_broke(traj) -> dict:
     broken = (real[None] & ~np.asarray(traj.bond_intact)).sum(axis=1)
     out = {"first_break_h": None, "floes": None, "single_particle_floes": None}
     if broken[-1] > 0:
-        k = int(np.argmax(broken > 0))
-        out["first_break_h"] = float(traj.times[k] / 3600.0)  # the first frame that shows a broken bond
+        # the first chunk (a frame, by default) that ends with a broken bond; a run that streams to
+        # a file keeps only its first and last frames in memory, but every chunk in its log
+        chunks = [c for c in traj.stats.get("chunks", []) if c["broken_bonds"] > 0]
+        t_first = chunks[0]["time_s"] if chunks else traj.times[int(np.argmax(broken > 0))]
+        out["first_break_h"] = float(t_first / 3600.0)
     if "floe_id" in traj.diagnostics:
         free = np.asarray(traj.scene.active) & ~np.asarray(traj.scene.fixed)
         ids = np.asarray(traj.diagnostics["floe_id"][-1])[free]
