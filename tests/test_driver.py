@@ -132,9 +132,10 @@ def test_an_interrupt_finishes_the_chunk_and_keeps_the_output(whole, tmp_path):
         os.kill(os.getpid(), signal.SIGINT)
         return False
 
+    before = signal.getsignal(signal.SIGINT)  # default_int_handler; SIG_IGN in a pytest-xdist worker
     with pytest.raises(RunInterrupted, match="continue with: resume-me") as info:
         driver.drive(plan, sheet, [PARAMS], forcing, writer=writer, on_chunk=interrupt, resume_hint="resume-me")
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # the handler is restored
+    assert signal.getsignal(signal.SIGINT) is before  # the handler is restored
     cut = sj.read_trajectory(out)
     assert cut.n_frames == 3  # the first frame and the 2 frames of the chunk in flight
     assert info.value.outcome.stats["steps"] == 2000
@@ -159,9 +160,10 @@ def test_an_interrupt_during_compilation_stops_cleanly(tmp_path, monkeypatch):
         return real(*a, **kw)
 
     monkeypatch.setattr(driver, "make_chunk", make_chunk_then_interrupt)
+    before = signal.getsignal(signal.SIGINT)  # default_int_handler; SIG_IGN in a pytest-xdist worker
     with pytest.raises(RunInterrupted, match="during compilation, before its first step"):
         driver.drive(plan, sheet, [PARAMS], forcing, writer=writer, resume_hint="again")
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    assert signal.getsignal(signal.SIGINT) is before  # the handler is restored
     assert sj.read_scene(out).n_active == sheet.n_active
 
 

@@ -3,7 +3,7 @@ writes one netCDF file per part): per frame the time, broken bonds, floes (conne
 intact bonds among the free particles, single particles included) and the mean and largest speed.
 
     python experiments/nares/summarize_run.py nares_run.nc nares_run_part2.nc nares_run_part3.nc \
-        --out experiments/nares/nares_run_summary.json
+        --out experiments/nares/nares_run_summary.json   # without --out: print only
 
 Frames that two parts share (a part starts with the frame its predecessor ended on) are counted once.
 ``--merge`` keeps the frames already in ``--out`` (parts summarised in an earlier session, whose
@@ -21,12 +21,16 @@ import numpy as np
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("parts", nargs="+", help="the run's netCDF outputs, in order")
-    ap.add_argument("--out", default=str(Path(__file__).with_name("nares_run_summary.json")))
+    ap.add_argument("--out", default=None,
+                    help="summary JSON to write (default: print only; the committed one is "
+                         "experiments/nares/nares_run_summary.json, written only when named)")
     ap.add_argument("--merge", action="store_true", help="keep the frames already in --out")
     args = ap.parse_args(argv)
     from seaice_jax.io import read_trajectory
 
     rows, seen = [], set()
+    if args.merge and args.out is None:
+        ap.error("--merge needs --out (the summary to add to)")
     if args.merge and Path(args.out).is_file():
         rows = json.loads(Path(args.out).read_text())["frames"]
         seen = {round(r["time_h"] * 3600.0, 3) for r in rows}
@@ -47,7 +51,8 @@ def main(argv=None):
                          "mean_speed_m_s": float(speed.mean()), "max_speed_m_s": float(speed.max()),
                          "file": str(path)})
     rows.sort(key=lambda r: r["time_h"])
-    Path(args.out).write_text(json.dumps({"frames": rows}, indent=1))
+    if args.out is not None:
+        Path(args.out).write_text(json.dumps({"frames": rows}, indent=1))
     for r in rows:
         print(f"{r['time_h']:6.2f} h  broken {r['broken_bonds']:6d}  floes {r['floes']}  mean speed "
               f"{r['mean_speed_m_s']:.3g} m/s  max {r['max_speed_m_s']:.3g} m/s")
