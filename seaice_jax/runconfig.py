@@ -89,7 +89,7 @@ class RunSpec:
 
 
 def default_config_path() -> Path:
-    """The default scene shipped with the package (a bonded sheet pushed against a fixed wall)."""
+    """The default scene shipped with the package (a bonded sheet that breaks off its coast)."""
     return Path(__file__).with_name("scenes") / "default.toml"
 
 

@@ -10,8 +10,8 @@
     seaice-jax calibrate calibration/CONFIG.toml [--out fitted.toml]
     seaice-jax plot RUN.nc [--frame K] [--out FIG.png]
 
-Without CONFIG, ``run`` runs the default scene shipped with the package (a bonded sheet pushed by
-wind against a fixed wall; ``seaice_jax/scenes/default.toml``).
+Without CONFIG, ``run`` runs the default scene shipped with the package (a bonded sheet that breaks
+off its coast under a wind along it; ``seaice_jax/scenes/default.toml``).
 
 One module per sub-command: :mod:`.run`, :mod:`.ensemble`, :mod:`.plot`, :mod:`.init`, :mod:`.calibrate`; this
 package builds the parser (:func:`build_parser`) and is the console entry point (:func:`main`).
