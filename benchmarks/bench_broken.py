@@ -4,12 +4,14 @@ and where a step's time goes.
     python benchmarks/bench_broken.py [--sizes 2k 10k] [--states channel nares] [--lammps]
         [--repeats 5] [--steps 200] [--spinup-steps 2000] [--dt-fraction 0.5] [--dtype float64]
         [--channel-state RUN.nc] [--nares-state RUN.nc] [--state-frame -1] [--frame-seconds 3600]
-        [--inner 10] [--no-terms] [--out FILE.json] [--table FILE.md]
+        [--inner 10] [--no-terms] [--out FILE.json] [--table FILE.md] [--write-results]
 
 ``--sizes`` and ``--states`` take zero or more names (``--sizes`` alone: no pair workload);
 ``tiny`` (140 particles) is for trying the script out.  Results: a JSON record in
-``benchmarks/results/broken_<platform>.json`` (``--out``) and a markdown table on stdout and in
-``benchmarks/results/broken_table.md`` (``--table``); progress lines go to stderr.
+``out/benchmarks/broken_<platform>.json`` (``--out``) and a markdown table on stdout and in
+``out/benchmarks/broken_table.md`` (``--table``), under the repository root (git-ignored);
+``--write-results`` puts them in ``benchmarks/results/`` instead (the committed
+``broken_<platform>.json`` and ``broken_table.md``).  Progress lines go to stderr.
 
 Workloads (float64 unless ``--dtype float32``):
 
@@ -108,7 +110,8 @@ from _common import environment, timed_loop  # noqa: E402
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
-RESULTS = HERE / "results"
+RESULTS = HERE / "results"  # the committed records (--write-results)
+OUT = ROOT / "out" / "benchmarks"  # the default: git-ignored
 SIZES = {"tiny": (14, 10), "2k": (50, 40), "10k": (125, 80)}
 STATES = {
     "channel": ("experiments/channel/config.toml", "experiments/channel/channel.nc"),
@@ -719,7 +722,7 @@ def markdown(record):
     return "\n".join(lines) + "\n"
 
 
-def main(argv=None):
+def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--sizes", nargs="*", default=["2k", "10k"], choices=sorted(SIZES),
                     help="pair workload sizes (none: no pair workload)")
@@ -738,9 +741,25 @@ def main(argv=None):
                     help="simulated seconds per output frame, to amortise the host work")
     ap.add_argument("--no-terms", action="store_true", help="skip the per-term split")
     ap.add_argument("--inner", type=int, default=10, help="per-term split: calls per timed loop (amortises dispatch)")
-    ap.add_argument("--out", default=None, help="JSON file (default: benchmarks/results/broken_<platform>.json)")
-    ap.add_argument("--table", default=None, help="markdown file (default: benchmarks/results/broken_table.md)")
-    args = ap.parse_args(argv)
+    ap.add_argument("--out", default=None, help="JSON file (default: out/benchmarks/broken_<platform>.json, or "
+                    "benchmarks/results/broken_<platform>.json with --write-results)")
+    ap.add_argument("--table", default=None, help="markdown file (default: out/benchmarks/broken_table.md, or "
+                    "benchmarks/results/broken_table.md with --write-results)")
+    ap.add_argument("--write-results", action="store_true", help="write the JSON record and the table into "
+                    "benchmarks/results/ (the committed records) instead of out/benchmarks/")
+    return ap
+
+
+def output_paths(args, platform: str) -> list[Path]:
+    """Every file a run with these arguments writes: the JSON record and the markdown table
+    (``platform``: JAX's, e.g. "cpu")."""
+    folder = RESULTS if args.write_results else OUT
+    return [Path(args.out) if args.out else folder / f"broken_{platform}.json",
+            Path(args.table) if args.table else folder / "broken_table.md"]
+
+
+def main(argv=None):
+    args = build_parser().parse_args(argv)
 
     import jax
 
@@ -760,11 +779,10 @@ def main(argv=None):
         record["lammps"] = suite_lammps(args, records)
     record["ratios"] = ratios(records)
     record["wall_s"] = time.perf_counter() - t0
-    path = Path(args.out) if args.out else RESULTS / f"broken_{env['platform']}.json"
+    path, tpath = output_paths(args, env["platform"])
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(_strict(record), indent=2, default=str))
     table = markdown(record)
-    tpath = Path(args.table) if args.table else RESULTS / "broken_table.md"
     tpath.parent.mkdir(parents=True, exist_ok=True)
     tpath.write_text(table)
     print(table)

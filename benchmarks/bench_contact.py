@@ -17,7 +17,9 @@ and the narrow phase + contact law + scatter (``contact.contact_loads``), every 
 loose pack also the whole step with contact.  Method: each function is jitted, lowered and
 compiled first (compile time reported apart), warmed up once, then timed ``--repeats`` times
 (``jax.block_until_ready``); figures are medians.  Device kind, dtype, JAX version and commit are
-recorded; results go to ``benchmarks/results/contact_<device>.json``.
+recorded; results go to ``out/benchmarks/contact_<platform>.json`` at the repository root
+(git-ignored), to ``benchmarks/results/contact_<platform>.json`` (the committed record) with
+``--write-results``, or to ``--out FILE.json``.
 """
 
 from __future__ import annotations
@@ -33,7 +35,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import environment  # noqa: E402
 
 HERE = Path(__file__).resolve().parent
-RESULTS = HERE / "results"
+RESULTS = HERE / "results"  # the committed records (--write-results)
+OUT = HERE.parent / "out" / "benchmarks"  # the default: git-ignored
 SIZES = {"1k": (40, 25), "10k": (125, 80), "40k": (250, 160)}
 CHUNK_STEPS = 1000  # Config default: 100 steps per frame x 10 frames per chunk
 
@@ -117,14 +120,26 @@ def bench_size(label, dtype_name, repeats, steps):
     return out
 
 
-def main(argv=None):
+def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--sizes", nargs="+", default=["1k", "10k"], choices=sorted(SIZES))
     ap.add_argument("--dtypes", nargs="+", default=["float32", "float64"], choices=["float32", "float64"])
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--steps", type=int, default=20, help="steps per timed chunk of the step benchmarks")
-    ap.add_argument("--out", default=None, help="JSON file (default: benchmarks/results/contact_<device>.json)")
-    args = ap.parse_args(argv)
+    ap.add_argument("--out", default=None, help="JSON file (default: out/benchmarks/contact_<platform>.json, or "
+                    "benchmarks/results/contact_<platform>.json with --write-results)")
+    ap.add_argument("--write-results", action="store_true",
+                    help="write the record into benchmarks/results/ (the committed records) instead of out/benchmarks/")
+    return ap
+
+
+def output_paths(args, platform: str) -> list[Path]:
+    """Every file a run with these arguments writes (``platform``: JAX's, e.g. "cpu")."""
+    return [Path(args.out) if args.out else (RESULTS if args.write_results else OUT) / f"contact_{platform}.json"]
+
+
+def main(argv=None):
+    args = build_parser().parse_args(argv)
 
     import jax
 
@@ -147,7 +162,7 @@ def main(argv=None):
                       f"= {c['contact_per_step_over_bond_step']:6.1f} x bond step", file=sys.stderr)
             fs = r["loose_pack"]["full_step"]
             print(f"      loose pack full step with contact {fs['per_step_s'] * 1e3:8.2f} ms", file=sys.stderr)
-    path = Path(args.out) if args.out else RESULTS / f"contact_{record['platform']}.json"
+    (path,) = output_paths(args, record["platform"])
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(record, indent=2))
     print(f"wrote {path}", file=sys.stderr)

@@ -4,11 +4,15 @@
     python benchmarks/bench_engine.py sheet [--sizes 2k 10k 40k] [--lammps]   # vs LAMMPS (in.sheet)
     python benchmarks/bench_engine.py precision          # speed/accuracy: dt, dtype and integrator
 
+Each writes one JSON record, ``SUITE.json``: by default into ``out/benchmarks/`` at the repository
+root (git-ignored); ``--write-results`` writes it into ``benchmarks/results/`` (the committed
+records), ``--out FILE.json`` anywhere.
+
 Method: the compiled chunk (``make_chunk``) is lowered and compiled first and its compile time is
 reported apart; one untimed call warms it; then ``--repeats`` timed calls of ``--steps`` steps each
 (``jax.block_until_ready`` on the outputs); the figure is the median.  Particle-steps/s counts every
 real particle (fixed ones included, as LAMMPS counts its frozen atoms).  Device kind, dtype, JAX
-version and git commit go into the JSON record under ``benchmarks/results/``.
+version and git commit go into the JSON record.
 
 The ``sheet`` suite builds the same workload as ``in.sheet``, the LAMMPS input of the LAMMPS BPM
 peer (LAMMPS 22 Jul 2025, PyPI wheel ``lammps==2025.7.22.4.0``, BPM package; the input and its
@@ -40,7 +44,8 @@ from _common import environment  # noqa: E402
 import numpy as np
 
 HERE = Path(__file__).resolve().parent
-RESULTS = HERE / "results"
+RESULTS = HERE / "results"  # the committed records (--write-results)
+OUT = HERE.parent / "out" / "benchmarks"  # the default: git-ignored
 LAMMPS_DIR = (HERE / ".." / ".." / "shared" / "bench" / "lammps").resolve()
 SIZES = {"2k": (50, 20), "10k": (100, 50), "40k": (200, 100)}
 
@@ -245,7 +250,7 @@ def suite_precision(args):
             "reference": "float64 verlet, dt = 0.05 x estimate", "rows": rows}
 
 
-def main(argv=None):
+def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("suite", choices=("default", "sheet", "precision"))
     ap.add_argument("--steps", type=int, default=2000, help="timed steps per repeat")
@@ -253,10 +258,23 @@ def main(argv=None):
     ap.add_argument("--sizes", nargs="+", default=["2k", "10k"], choices=sorted(SIZES))
     ap.add_argument("--lammps", action="store_true", help="run the LAMMPS peer side by side")
     ap.add_argument("--hours", type=float, default=6.0, help="precision suite: simulated hours")
-    args = ap.parse_args(argv)
+    ap.add_argument("--out", default=None, help="JSON file (default: out/benchmarks/SUITE.json, or "
+                    "benchmarks/results/SUITE.json with --write-results)")
+    ap.add_argument("--write-results", action="store_true",
+                    help="write the record into benchmarks/results/ (the committed records) instead of out/benchmarks/")
+    return ap
+
+
+def output_paths(args) -> list[Path]:
+    """Every file a run with these arguments writes."""
+    return [Path(args.out) if args.out else (RESULTS if args.write_results else OUT) / f"{args.suite}.json"]
+
+
+def main(argv=None):
+    args = build_parser().parse_args(argv)
+    (out,) = output_paths(args)
     rec = {"default": suite_default, "sheet": suite_sheet, "precision": suite_precision}[args.suite](args)
-    RESULTS.mkdir(exist_ok=True)
-    out = RESULTS / f"{args.suite}.json"
+    out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(rec, indent=2))
     print(f"wrote {out}")
 

@@ -1,6 +1,6 @@
 """Ensemble throughput against batch size (issue 11, item 3).
 
-    python benchmarks/bench_ensemble.py [--members 1,2,4,8] [--repeats 3] [--out FILE.json]
+    python benchmarks/bench_ensemble.py [--members 1,2,4,8] [--repeats 3] [--out FILE.json] [--write-results]
 
 The 2,000-polygon sheet of the broken-ice benchmark (``sj.sheet(50, 40)``, east wall, 22 m/s
 wind), fracture and contact on, members over the cohesion range (c_min from 32 to 48 kPa, c_max =
@@ -10,6 +10,10 @@ compiled once (``compile_s``, apart), called once untimed, then ``repeats`` time
 state; the median wall time per call gives the aggregate particle-steps/s (M x 2,000 particles x
 200 steps / time) and the per-member figure.  Also the memory XLA assigns to the program
 (``memory_analysis``), and per member.  float64.
+
+The JSON record goes to ``out/benchmarks/ensemble_throughput.json`` at the repository root
+(git-ignored); ``--write-results`` writes the committed ``benchmarks/results/ensemble_throughput.json``,
+``--out FILE.json`` anywhere.
 """
 
 from __future__ import annotations
@@ -17,33 +21,52 @@ from __future__ import annotations
 import argparse
 import json
 import statistics
+import sys
 import time
+from pathlib import Path
 
-import jax
-
-jax.config.update("jax_enable_x64", True)
-import jax.numpy as jnp  # noqa: E402
-import numpy as np  # noqa: E402
-
-import seaice_jax as sj  # noqa: E402
-from seaice_jax import contact  # noqa: E402
-from seaice_jax.params import stack  # noqa: E402
-from seaice_jax.rollout import make_chunk, make_prime  # noqa: E402
-from seaice_jax.state import initial_state  # noqa: E402
-from seaice_jax.step import prepare  # noqa: E402
-
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))
 from _common import RESULTS, environment  # noqa: E402
 
-F64 = jnp.float64
+OUT = HERE.parent / "out" / "benchmarks"  # the default: git-ignored
+NAME = "ensemble_throughput.json"
 
 
-def main(argv=None) -> int:
+def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--members", default="1,2,4,8")
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--steps", type=int, default=200)
-    ap.add_argument("--out", default=str(RESULTS / "ensemble_throughput.json"))
-    args = ap.parse_args(argv)
+    ap.add_argument("--out", default=None, help=f"JSON file (default: out/benchmarks/{NAME}, or "
+                    f"benchmarks/results/{NAME} with --write-results)")
+    ap.add_argument("--write-results", action="store_true",
+                    help="write the record into benchmarks/results/ (the committed records) instead of out/benchmarks/")
+    return ap
+
+
+def output_paths(args) -> list[Path]:
+    """Every file a run with these arguments writes."""
+    return [Path(args.out) if args.out else (RESULTS if args.write_results else OUT) / NAME]
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    (out_path,) = output_paths(args)
+    import jax
+
+    jax.config.update("jax_enable_x64", True)
+    import jax.numpy as jnp
+    import numpy as np
+
+    import seaice_jax as sj
+    from seaice_jax import contact
+    from seaice_jax.params import stack
+    from seaice_jax.rollout import make_chunk, make_prime
+    from seaice_jax.state import initial_state
+    from seaice_jax.step import prepare
+
+    F64 = jnp.float64
     sizes = [int(m) for m in args.members.split(",")]
 
     scene = sj.sheet(50, 40, spacing=2000.0, wall="east")
@@ -86,9 +109,10 @@ def main(argv=None) -> int:
               flush=True)
     rec = {"environment": environment(jax), "dtype": "float64", "particles": scene.n_active, "dt": dt,
            "steps": args.steps, "rows": rows}
-    with open(args.out, "w") as f:
+    out_path.parent.mkdir(parents=True, exist_ok=True)
+    with open(out_path, "w") as f:
         json.dump(rec, f, indent=2)
-    print(f"wrote {args.out}")
+    print(f"wrote {out_path}")
     return 0
 
 

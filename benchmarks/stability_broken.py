@@ -12,8 +12,9 @@ on a pack at rest the two outcomes are far apart (108 floes: 0.35 x at 1.25, 51 
 still creeping the energy can rise gradually with dt before anything explodes (300 floes: 0.9 x at
 f = 1, 5 x at 2, 26 x at 4), so the ratios at every tried ``f`` are recorded, and ``--growth 2``
 gives the stricter reading (the largest dt that does not change the pack's energy much).  Printed: the estimate and its parts, the stable /
-unstable ``f`` bracket, and the kinetic energy at each tried ``f``.  Results go to
-``benchmarks/results/stability_broken.json``.
+unstable ``f`` bracket, and the kinetic energy at each tried ``f``.  Results go to ``--out``, by
+default ``out/benchmarks/stability_broken.json`` at the repository root (git-ignored); the committed
+records are ``benchmarks/results/stability_<state>.json``, written only when named with ``--out``.
 """
 from __future__ import annotations
 
@@ -27,6 +28,8 @@ HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
 from _common import environment  # noqa: E402
 
+OUT = HERE.parent / "out" / "benchmarks"  # the default: git-ignored
+
 
 def kinetic_energy(traj, params, scene):
     import numpy as np
@@ -37,7 +40,7 @@ def kinetic_energy(traj, params, scene):
     return float(0.5 * np.sum(m * np.sum(v * v, axis=1)) + 0.5 * np.sum(inertia * w * w))
 
 
-def main(argv=None):
+def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--nx", type=int, default=20)
     ap.add_argument("--ny", type=int, default=15)
@@ -53,8 +56,19 @@ def main(argv=None):
     ap.add_argument("--checkpoint", help="start from this restart point of `seaice-jax run --checkpoint` "
                     "(e.g. Nares after break-up) instead of the spun-up pack; needs --config")
     ap.add_argument("--config", help="the run configuration (TOML) of --checkpoint")
-    ap.add_argument("--out", default=str(HERE / "results" / "stability_broken.json"))
-    args = ap.parse_args(argv)
+    ap.add_argument("--out", default=str(OUT / "stability_broken.json"),
+                    help="JSON file (default: out/benchmarks/stability_broken.json; the committed records are "
+                         "benchmarks/results/stability_<state>.json)")
+    return ap
+
+
+def output_paths(args) -> list[Path]:
+    """Every file a run with these arguments writes."""
+    return [Path(args.out)]
+
+
+def main(argv=None):
+    args = build_parser().parse_args(argv)
 
     import jax
     import numpy as np
@@ -139,8 +153,9 @@ def main(argv=None):
            "kinetic_energy_J": {f"{k:.6g}": v for k, v in sorted(tried.items())},
            "kinetic_energy_ratio": {f"{k:.6g}": v / ke_ref for k, v in sorted(tried.items())}}
     print(json.dumps(rec, indent=1))
-    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-    Path(args.out).write_text(json.dumps(rec, indent=2))
+    (path,) = output_paths(args)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(rec, indent=2))
 
 
 if __name__ == "__main__":

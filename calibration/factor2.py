@@ -8,28 +8,46 @@ compressive cut-off sigma_Nc decides nothing with these targets (see the README)
 a factor 2 off, and the fit must leave it inactive.
 
     .venv/bin/python calibration/factor2.py          # about 4-5 min on 2 CPU cores
+    .venv/bin/python calibration/factor2.py --out calibration/factor2.json   # regenerate the committed record
 
-Writes factor2.json (iterations, wall time, relative errors, fitted parameters of both starts).
+Writes a JSON record (iterations, wall time, relative errors, fitted parameters of both starts) to
+``--out``; the default is ``out/calibration/factor2.json`` at the repository root (git-ignored), so
+that the committed ``calibration/factor2.json`` is rewritten only when named.
 """
 
+import argparse
 import json
 import sys
 import time
 from pathlib import Path
 
-import jax
-
-jax.config.update("jax_enable_x64", True)
-
-import numpy as np  # noqa: E402
-
-import seaice_jax as sj  # noqa: E402
-from seaice_jax import calibrate as cal  # noqa: E402
-
 HERE = Path(__file__).resolve().parent
+DEFAULT_OUT = HERE.parent / "out" / "calibration" / "factor2.json"
 
 
-def main():
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--out", default=str(DEFAULT_OUT),
+                    help="JSON record to write (default: out/calibration/factor2.json; "
+                         "--out calibration/factor2.json regenerates the committed one)")
+    return ap
+
+
+def output_paths(args) -> list[Path]:
+    """Every file a run with these arguments writes."""
+    return [Path(args.out)]
+
+
+def main(argv=None):
+    args = build_parser().parse_args(argv)
+    import jax
+
+    jax.config.update("jax_enable_x64", True)
+    import numpy as np
+
+    import seaice_jax as sj
+    from seaice_jax import calibrate as cal
+
     cc = cal.load_config(HERE / "geophysical.toml")
     answer = sj.Params.from_toml(HERE / "fitted_geophysical.toml")
     names = cc.fit.parameters
@@ -54,7 +72,10 @@ def main():
             "relative_errors": res.relative_errors(),
             "branches": {k: v["deciding_branch"] for k, v in res.branches.items()},
             "inactive": res.identifiability["inactive"], "message": res.message})
-    (HERE / "factor2.json").write_text(json.dumps(cal._jsonable(out), indent=2))
+    path = Path(args.out)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(cal._jsonable(out), indent=2))
+    print(f"wrote {path}", file=sys.stderr)
 
 
 if __name__ == "__main__":

@@ -8,29 +8,48 @@ compressive cut-off decides the compressive strength), so that every fitted para
 one of them.  Step h = 1e-5 in log space.
 
     .venv/bin/python calibration/gradcheck.py      # about 1-2 min on 2 CPU cores
+    .venv/bin/python calibration/gradcheck.py --out calibration/gradcheck.json   # regenerate the committed record
 
-Writes gradcheck.json.
+Writes a JSON record to ``--out``; the default is ``out/calibration/gradcheck.json`` at the
+repository root (git-ignored), so that the committed ``calibration/gradcheck.json`` is rewritten
+only when named.
 """
 
+import argparse
 import json
+import sys
 import time
 from pathlib import Path
 
-import jax
-
-jax.config.update("jax_enable_x64", True)
-
-import jax.numpy as jnp  # noqa: E402
-import numpy as np  # noqa: E402
-
-import seaice_jax as sj  # noqa: E402
-from seaice_jax import calibrate as cal  # noqa: E402
-
 HERE = Path(__file__).resolve().parent
+DEFAULT_OUT = HERE.parent / "out" / "calibration" / "gradcheck.json"
 KEYS = ("modulus", "poisson", "tensile_strength", "compressive_strength")
 
 
-def main():
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--out", default=str(DEFAULT_OUT),
+                    help="JSON record to write (default: out/calibration/gradcheck.json; "
+                         "--out calibration/gradcheck.json regenerates the committed one)")
+    return ap
+
+
+def output_paths(args) -> list[Path]:
+    """Every file a run with these arguments writes."""
+    return [Path(args.out)]
+
+
+def main(argv=None):
+    args = build_parser().parse_args(argv)
+    import jax
+
+    jax.config.update("jax_enable_x64", True)
+    import jax.numpy as jnp
+    import numpy as np
+
+    import seaice_jax as sj
+    from seaice_jax import calibrate as cal
+
     cc = cal.load_config(HERE / "geophysical.toml")
     fitted = sj.Params.from_toml(HERE / "fitted_geophysical.toml")
     names = tuple(cc.fit.parameters) + ("mu",)
@@ -64,7 +83,10 @@ def main():
                               "max_rel_err_active": max(act), "n_active": len(act)})
         print(label, "max rel err", max(act), "over", len(act), "active pairs")
     out["wall_s"] = time.perf_counter() - t0
-    (HERE / "gradcheck.json").write_text(json.dumps(out, indent=2))
+    path = Path(args.out)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(out, indent=2))
+    print(f"wrote {path}", file=sys.stderr)
 
 
 if __name__ == "__main__":

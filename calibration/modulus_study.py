@@ -3,28 +3,53 @@ beam_radius_ratio, compared with the uniform-strain (Voigt) estimate of
 docs/model.md section 7.
 
     .venv/bin/python calibration/modulus_study.py     # about 30 s on 2 CPU cores
+    .venv/bin/python calibration/modulus_study.py --out calibration/modulus_study.json   # regenerate the committed files
 
-Writes modulus_study.json and modulus_vs_radius_ratio.png.
+Writes a JSON record to ``--out`` and the figure to ``--figure`` (default: modulus_vs_radius_ratio.png
+beside ``--out``).  The default ``--out`` is ``out/calibration/modulus_study.json`` at the repository
+root (git-ignored), so that the committed ``calibration/modulus_study.json`` and
+``calibration/modulus_vs_radius_ratio.png`` are rewritten only when named.
 """
 
+import argparse
 import json
+import sys
 import time
 from pathlib import Path
 
-import jax
-
-jax.config.update("jax_enable_x64", True)
-
-import numpy as np  # noqa: E402
-
-import seaice_jax as sj  # noqa: E402
-from seaice_jax import calibrate as cal  # noqa: E402
-
 HERE = Path(__file__).resolve().parent
+DEFAULT_OUT = HERE.parent / "out" / "calibration" / "modulus_study.json"
+FIGURE_NAME = "modulus_vs_radius_ratio.png"
 RATIOS = (1e-3, 0.0125, 0.05, 0.1, 0.2, 0.3, 0.4, 0.5, 0.7, 1.0)
 
 
-def main():
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--out", default=str(DEFAULT_OUT),
+                    help="JSON record to write (default: out/calibration/modulus_study.json; "
+                         "--out calibration/modulus_study.json regenerates the committed record and figure)")
+    ap.add_argument("--figure", default=None,
+                    help=f"PNG figure to write (default: {FIGURE_NAME} beside --out)")
+    return ap
+
+
+def output_paths(args) -> list[Path]:
+    """Every file a run with these arguments writes: the JSON record and the figure."""
+    out = Path(args.out)
+    return [out, Path(args.figure) if args.figure else out.with_name(FIGURE_NAME)]
+
+
+def main(argv=None):
+    args = build_parser().parse_args(argv)
+    json_path, figure_path = output_paths(args)
+    import jax
+
+    jax.config.update("jax_enable_x64", True)
+    import numpy as np
+
+    import seaice_jax as sj
+    from seaice_jax import calibrate as cal
+
     cc = cal.load_config(HERE / "geophysical.toml")
     t0 = time.perf_counter()
     out = {}
@@ -32,7 +57,8 @@ def main():
         spec = cal.build_specimen(**kw)
         out[builder] = cal.modulus_study(spec, sj.Params(), ratios=RATIOS)
     out["wall_s"] = time.perf_counter() - t0
-    (HERE / "modulus_study.json").write_text(json.dumps(cal._jsonable(out), indent=2))
+    json_path.parent.mkdir(parents=True, exist_ok=True)
+    json_path.write_text(json.dumps(cal._jsonable(out), indent=2))
 
     import matplotlib
 
@@ -66,7 +92,9 @@ def main():
     ax[1].set_title("Poisson ratio depends on r only", fontsize=9)
     fig.suptitle("154 km x 308 km specimen, 4000 particles: measured vs physics.md section 7", fontsize=9)
     fig.tight_layout()
-    fig.savefig(HERE / "modulus_vs_radius_ratio.png", dpi=120)
+    figure_path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(figure_path, dpi=120)
+    print(f"wrote {json_path} and {figure_path}", file=sys.stderr)
 
 
 if __name__ == "__main__":

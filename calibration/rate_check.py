@@ -6,25 +6,43 @@ runs started from rest at zero strain (the grips start moving at t = 0), which l
 start-up transient.
 
     .venv/bin/python calibration/rate_check.py       # about 4 min on 2 CPU cores
+    .venv/bin/python calibration/rate_check.py --out calibration/rate_check.json   # regenerate the committed record
 
-Writes rate_check.json.
+Writes a JSON record to ``--out``; the default is ``out/calibration/rate_check.json`` at the
+repository root (git-ignored), so that the committed ``calibration/rate_check.json`` is rewritten
+only when named.
 """
 
+import argparse
 import json
 import sys
 from pathlib import Path
 
-import jax
-
-jax.config.update("jax_enable_x64", True)
-
-import seaice_jax as sj  # noqa: E402
-from seaice_jax import calibrate as cal  # noqa: E402
-
 HERE = Path(__file__).resolve().parent
+DEFAULT_OUT = HERE.parent / "out" / "calibration" / "rate_check.json"
 
 
-def main():
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--out", default=str(DEFAULT_OUT),
+                    help="JSON record to write (default: out/calibration/rate_check.json; "
+                         "--out calibration/rate_check.json regenerates the committed one)")
+    return ap
+
+
+def output_paths(args) -> list[Path]:
+    """Every file a run with these arguments writes."""
+    return [Path(args.out)]
+
+
+def main(argv=None):
+    args = build_parser().parse_args(argv)
+    import jax
+
+    jax.config.update("jax_enable_x64", True)
+    import seaice_jax as sj
+    from seaice_jax import calibrate as cal
+
     cc = cal.load_config(HERE / "geophysical.toml")
     params = sj.Params.from_toml(HERE / "fitted_geophysical.toml")
     spec = cal.build_specimen(**cc.specimen)
@@ -40,7 +58,10 @@ def main():
                                      "steps", "wall_s", "dt")}
             print(json.dumps(row), file=sys.stderr, flush=True)
             rows.append(row)
-    (HERE / "rate_check.json").write_text(json.dumps(rows, indent=2))
+    path = Path(args.out)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(rows, indent=2))
+    print(f"wrote {path}", file=sys.stderr)
 
 
 if __name__ == "__main__":

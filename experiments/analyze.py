@@ -5,7 +5,9 @@ distribution, ice export through a gate, and velocity and stress profiles along 
     python experiments/analyze.py RUN.nc --gate 0,80e3,0,-1 --across 10e3,100e3,130e3,100e3 \
         --along 70e3,240e3,70e3,0 --out results.png
 
-Writes a PNG (``--out``, default ``RUN_results.png``) and a JSON summary beside it.  Presets give
+Writes a PNG (``--out``, default ``out/RUN_results.png`` at the repository root, git-ignored, so
+that a run kept in the repository never has its committed figures rewritten unless named; RUN is
+the run file's stem) and a JSON summary beside it (the PNG's name with ``.json``).  Presets give
 the gate and transects of the idealized channel (docs/model.md 8.1: the straight channel is
 50 <= x <= 90 km, 80 <= y <= 120 km, the ice moving towards -y) and of Kane Basin (``nares``).
 """
@@ -22,6 +24,8 @@ import numpy as np
 from seaice_jax import diagnostics, plots
 from seaice_jax.io import read_trajectory
 
+ROOT = Path(__file__).resolve().parents[1]
+OUT = ROOT / "out"  # the default folder: git-ignored
 KM = 1e3
 PRESETS = {
     # gate: the channel's exit (y = 80 km, downstream = -y); across: the middle of the straight
@@ -45,6 +49,12 @@ def _floats(text, n, name):
     if len(v) != n:
         raise SystemExit(f"analyze: --{name} = {text!r}: expected {n} comma-separated numbers [m]")
     return v
+
+
+def default_out(run) -> Path:
+    """The figure written for ``run`` without ``--out``: ``out/RUN-STEM_results.png`` at the
+    repository root."""
+    return OUT / (Path(run).stem + "_results.png")
 
 
 def analyze(path, gate, across, along, out=None, frame=-1):
@@ -125,7 +135,8 @@ def analyze(path, gate, across, along, out=None, frame=-1):
     a.set_xlabel("distance along the along transect (:) [km]")
     a.set_ylabel("principal stress [kPa] (tension positive)")
     a.set_title(f"stress profile at {when}")
-    out = Path(out) if out else Path(path).with_name(Path(path).stem + "_results.png")
+    out = Path(out) if out else default_out(path)
+    out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out, dpi=110, bbox_inches="tight")
     plt.close(fig)
 
@@ -144,7 +155,7 @@ def analyze(path, gate, across, along, out=None, frame=-1):
     return summary
 
 
-def main(argv=None):
+def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("run", help="a run's netCDF output")
     ap.add_argument("--preset", choices=sorted(PRESETS), help="gate and transects of a known scene")
@@ -152,8 +163,19 @@ def main(argv=None):
     ap.add_argument("--across", help="x0,y0,x1,y1: the velocity transect [m]")
     ap.add_argument("--along", help="x0,y0,x1,y1: the stress transect [m]")
     ap.add_argument("--frame", type=int, default=-1, help="frame of the maps and profiles (default: last)")
-    ap.add_argument("--out", help="PNG to write (default: RUN_results.png)")
-    a = ap.parse_args(argv)
+    ap.add_argument("--out", help="PNG to write, the JSON summary beside it "
+                    "(default: out/RUN_results.png at the repository root)")
+    return ap
+
+
+def output_paths(args) -> list[Path]:
+    """Every file a run with these arguments writes: the figure and the JSON summary."""
+    png = Path(args.out) if args.out else default_out(args.run)
+    return [png, png.with_suffix(".json")]
+
+
+def main(argv=None):
+    a = build_parser().parse_args(argv)
     if not Path(a.run).is_file():
         raise SystemExit(f"analyze: run file {a.run!r} does not exist")
     pre = PRESETS.get(a.preset, {})

@@ -21,19 +21,31 @@ to the rates), so they never add energy; the shear force is taken from the momen
 *current* length, ``V = -(M_i + M_j) / L``, which makes every bond exactly torque-free about the
 pair (angular momentum is conserved to round-off).
 
-Beam geometry: ``r_b = beam_radius_ratio * (R_i + R_j) / 2`` with ``R = sqrt(area / pi)``,
-``A_b = pi r_b^2``, ``I_b = pi r_b^4 / 4``.
+Beam geometry (:func:`beam_section`, ``docs/model.md`` 1.2): ``r_b = beam_radius_ratio * (R_i + R_j) / 2``
+with ``R = sqrt(area / pi)``, and ``Config.beam_section``:
+
+* ``"circular"`` (the paper's reading, default): a round beam of radius ``r_b``,
+  ``A_b = pi r_b^2``, ``I_b = pi r_b^4 / 4``.  ``k_n = E_b A_b / L0`` grows with the particle size
+  (``r_b^2 / L0 ~ R``), so the sheet's modulus ``~ k_n / h`` does too.
+* ``"rectangular"``: a beam through the ice, of depth the ice thickness ``h`` and width
+  ``2 r_b``, ``A_b = 2 r_b h``, ``I_b = h (2 r_b)^3 / 12`` (bending in the plane of the ice).
+  ``k_n ~ r_b / L0`` and ``k_s = 12 E_b I_b / L0^3 ~ (r_b / L0)^3`` do not depend on the particle
+  size: the network's modulus and Poisson ratio are the same at every resolution.
+
+The extreme fibre is at ``r_b`` from the beam axis in both.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import math
 from typing import Any
 
 import jax
 import jax.numpy as jnp
 
 from . import safe
+from .config import BEAM_SECTIONS
 from .geometry import cross2, perp
 
 
@@ -46,7 +58,7 @@ class BeamCoefficients:
       c_n N s/m      axial dashpot
       beta_b s       bending/shear Rayleigh-beta
       area m^2       beam cross-section A_b (stress diagnostics)
-      radius m       beam radius r_b
+      radius m       beam radius (half-width) r_b: the extreme fibre's distance from the axis
     """
 
     k_n: Any
@@ -62,18 +74,36 @@ jax.tree_util.register_dataclass(
 )
 
 
-def beam_coefficients(params, scene, inv_mass, inv_inertia) -> BeamCoefficients:
+def beam_section(section: str, beam_radius_ratio, mean_radius, thickness):
+    """Beam radius (half-width) ``r_b`` [m], section area ``A_b`` [m^2] and second moment ``I_b``
+    [m^4] (module doc; ``docs/model.md`` 1.2).  Works on numpy and JAX arrays alike.
+
+    Args:
+      section: ``"circular"`` or ``"rectangular"``.
+      beam_radius_ratio: ``r_b / R_mean`` [1].
+      mean_radius: ``[B]`` mean equivalent radius ``(R_i + R_j) / 2`` of the two particles [m].
+      thickness: ice thickness ``h`` [m] (the rectangular section's depth).
+    """
+    r_b = beam_radius_ratio * mean_radius
+    if section == "circular":
+        return r_b, math.pi * r_b**2, math.pi * r_b**4 / 4.0
+    if section == "rectangular":
+        return r_b, 2.0 * r_b * thickness, thickness * (2.0 * r_b) ** 3 / 12.0
+    raise ValueError(f"beam section = {section!r}: expected one of {BEAM_SECTIONS}")
+
+
+def beam_coefficients(params, scene, inv_mass, inv_inertia, section: str = "circular") -> BeamCoefficients:
     """Beam constants of every bond.
 
     Args:
       params: :class:`~seaice_jax.params.Params`.
       scene: the scene (``radius``, ``bond_i``, ``bond_j``, ``bond_L0``).
       inv_mass ``[N]`` 1/kg and inv_inertia ``[N]`` 1/(kg m^2): zero on fixed and padding particles.
+      section: ``Config.beam_section`` (:func:`beam_section`).
     """
     i, j = scene.bond_i, scene.bond_j
-    r_b = params.beam_radius_ratio * 0.5 * (scene.radius[i] + scene.radius[j])
-    a_b = jnp.pi * r_b**2
-    i_b = jnp.pi * r_b**4 / 4.0
+    r_b, a_b, i_b = beam_section(section, params.beam_radius_ratio, 0.5 * (scene.radius[i] + scene.radius[j]),
+                                 params.thickness)
     inv_L0 = safe.reciprocal(scene.bond_L0)
     k_n = params.E_b * a_b * inv_L0
     k_b = params.E_b * i_b * inv_L0

@@ -25,6 +25,7 @@ from .errors import ConfigError
 INTEGRATORS = ("verlet", "euler")
 PRECISIONS = ("float32", "float64")
 FRACTURE_MODES = ("nonlocal", "local")
+BEAM_SECTIONS = ("circular", "rectangular")  # seaice_jax.bonds.beam_section
 
 
 @dataclasses.dataclass(frozen=True)
@@ -41,6 +42,10 @@ class Config:
       contact: contact between unbonded / broken pairs (Hopkins; issue 4).
       fracture: bond breaking by the Mohr-Coulomb test (issue 3).
       fracture_mode: "nonlocal" (per-particle stress, the paper) or "local" (per bond).
+      beam_section: "circular" (a round beam of radius ``beam_radius_ratio x R``, the paper's
+        reading; the network's modulus grows with the particle size) or "rectangular" (the ice
+        thickness deep and ``2 beam_radius_ratio x R`` wide; the modulus does not depend on the
+        particle size).  ``seaice_jax.bonds.beam_section``, ``docs/model.md`` 1.2.
     Numerics:
       precision: "float32" or "float64".  float64 needs ``jax.config.update("jax_enable_x64",
         True)`` in the *application* (the library never changes global JAX state).
@@ -90,6 +95,7 @@ class Config:
     contact: bool = False
     fracture: bool = False
     fracture_mode: str = "nonlocal"
+    beam_section: str = "circular"
     precision: str = "float64"
     integrator: str = "verlet"
     steps_per_frame: int = 100
@@ -126,6 +132,8 @@ class Config:
             raise ConfigError(f"config.integrator = {self.integrator!r}: expected one of {INTEGRATORS}")
         if self.fracture_mode not in FRACTURE_MODES:
             raise ConfigError(f"config.fracture_mode = {self.fracture_mode!r}: expected one of {FRACTURE_MODES}")
+        if self.beam_section not in BEAM_SECTIONS:
+            raise ConfigError(f"config.beam_section = {self.beam_section!r}: expected one of {BEAM_SECTIONS}")
         for name in ("steps_per_frame", "frames_per_chunk"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:

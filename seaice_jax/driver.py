@@ -902,7 +902,7 @@ def restart_state(path: str | Path, frame: int = -1, *, config: Config | None = 
     file_cfg = Config(**rec["config"])
     if config is not None:
         for name in ("bonds", "wind", "ocean_drag", "spin_drag", "contact", "fracture", "fracture_mode",
-                     "precision", "integrator"):
+                     "beam_section", "precision", "integrator"):
             if getattr(config, name) != getattr(file_cfg, name):
                 raise ConfigError(f"restart from {str(path)!r}: config.{name} = {getattr(config, name)!r} but the run "
                                   f"in the file has {getattr(file_cfg, name)!r}; a restart continues the same run")

@@ -228,7 +228,7 @@ def bond_tributary_volume(scene, thickness):
     return (share[scene.bond_i] + share[scene.bond_j]) * real
 
 
-def bond_stress(scene, bond_loads, beam_radius, thickness):
+def bond_stress(scene, bond_loads, beam_radius, thickness, fibre_factor=4.0):
     """Local stress of every bond at its two extreme fibres, ``[B, 2, 2, 2]`` [Pa] (fibre, 2 x 2).
 
     The per-bond test of the ``"local"`` failure mode.  The beam's own section stress at the
@@ -238,7 +238,7 @@ def bond_stress(scene, bond_loads, beam_radius, thickness):
     :func:`bond_tributary_volume`) so that a bond in pure tension or compression reads exactly its
     own term of eq. 10 divided by its share of the volume:
 
-        sigma_nn = (L / Omega_b) (N +- 4 |M|_max / r_b),   sigma_nt = -V L / (2 Omega_b),   sigma_tt = 0
+        sigma_nn = (L / Omega_b) (N +- f |M|_max / r_b),   sigma_nt = -V L / (2 Omega_b),   sigma_tt = 0
 
     in the bond frame (``n`` along the chord, ``t`` across), where the shear term is the virial's.
     For a particle whose neighbours have its own size and bond count, the mean of
@@ -255,13 +255,15 @@ def bond_stress(scene, bond_loads, beam_radius, thickness):
       bond_loads: dict of :func:`seaice_jax.bonds.beam_loads`.
       beam_radius: ``[B]`` beam radius ``r_b`` [m] (``BeamCoefficients.radius``).
       thickness: [m].
+      fibre_factor: ``f = A_b r_b^2 / I_b``: 4 for the circular section, 3 for the rectangular one
+        (``N / A_b + M r_b / I_b = (N + f M / r_b) / A_b``).
     """
     chord = bond_loads["chord"]
     n_hat, L = safe.unit(chord)
     t_hat = jnp.stack([-n_hat[:, 1], n_hat[:, 0]], axis=-1)
     scale = safe.divide(L, bond_tributary_volume(scene, thickness))
     m_max = jnp.maximum(jnp.abs(bond_loads["moment_i"]), jnp.abs(bond_loads["moment_j"]))
-    bend = 4.0 * safe.divide(m_max, beam_radius)
+    bend = fibre_factor * safe.divide(m_max, beam_radius)
     s_nt = -0.5 * scale * bond_loads["shear"]
     nn = n_hat[:, :, None] * n_hat[:, None, :]
     nt = n_hat[:, :, None] * t_hat[:, None, :]
@@ -314,7 +316,8 @@ def update_bonds(config, ctx, bond_loads, bond_intact):
     loads_ng = jax.tree_util.tree_map(_sg, bond_loads)
     p_ng = jax.tree_util.tree_map(_sg, p)
     if config.fracture_mode == "local":
-        sb = bond_stress(scene, loads_ng, _sg(ctx.beam.radius), p_ng.thickness)  # [B, fibre, 2, 2]
+        sb = bond_stress(scene, loads_ng, _sg(ctx.beam.radius), p_ng.thickness,
+                         4.0 if config.beam_section == "circular" else 3.0)  # [B, fibre, 2, 2]
         b1, b2, _ = principal_stresses(sb)
         c_ng = _sg(c)
         c_b = jnp.minimum(c_ng[scene.bond_i], c_ng[scene.bond_j])

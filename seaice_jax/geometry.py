@@ -167,3 +167,15 @@ def world_vertices(body_vertices, position, theta):
     """Current vertices ``[N, V, 2]`` [m] from body-frame vertices (about the centroid, at the
     reference orientation), centroid positions ``[N, 2]`` and rotations ``theta [N]``."""
     return position[:, None, :] + rotate(body_vertices, theta[:, None])
+
+
+def polygon_array(polygons) -> np.ndarray:
+    """``[V, 2]`` vertex arrays (m) as a numpy array of shapely Polygons (vectorised; host)."""
+    import shapely  # a core dependency, imported only by the host-side scene code that needs it
+
+    if len(polygons) == 0:
+        return np.zeros(0, dtype=object)
+    vs = [np.asarray(p, dtype=np.float64) for p in polygons]
+    counts = np.array([len(v) for v in vs])
+    rings = shapely.linearrings(np.concatenate(vs), indices=np.repeat(np.arange(len(vs)), counts))
+    return np.asarray(shapely.polygons(rings), dtype=object)

@@ -46,14 +46,14 @@ from pathlib import Path
 from typing import Any
 
 from . import forcing as forcing_mod
-from .config import FRACTURE_MODES, INTEGRATORS, PRECISIONS, Config
+from .config import BEAM_SECTIONS, FRACTURE_MODES, INTEGRATORS, PRECISIONS, Config
 from .errors import ConfigError, SeaIceError, read_toml
 from .params import Params
 
 _TABLES = {"scene", "params", "wind", "ocean", "physics", "run"}
 _SHEET_KEYS = {"nx", "ny", "spacing", "jitter", "seed", "wall", "cohesion_seed"}
 _FIELD_KEYS = {"kind", "velocity", "ramp_hours", "file", "u", "v", "time", "x", "y"}
-_PHYSICS_KEYS = {"bonds", "wind", "ocean_drag", "spin_drag", "contact", "fracture", "fracture_mode", "max_speed",
+_PHYSICS_KEYS = {"bonds", "wind", "ocean_drag", "spin_drag", "contact", "fracture", "fracture_mode", "beam_section", "max_speed",
                  "contact_capacity", "contact_scan_capacity", "contact_skin", "contact_narrow_capacity",
                  "contact_clip_capacity", "contact_wide_capacity", "contact_rebuild_steps"}
 _RUN_KEYS = {"hours", "dt", "dt_fraction", "output_interval_s", "precision", "integrator", "out", "force", "frames_per_chunk"}
@@ -344,6 +344,8 @@ def from_dict(data: dict, path: str | Path) -> RunSpec:
     _check_types(physics, _defaults_types(Config), f"{name}:physics")
     if "fracture_mode" in physics:
         _choice(physics["fracture_mode"], FRACTURE_MODES, f"{name}:physics.fracture_mode")
+    if "beam_section" in physics:
+        _choice(physics["beam_section"], BEAM_SECTIONS, f"{name}:physics.beam_section")
     if "max_speed" in physics:
         _number(physics["max_speed"], f"{name}:physics.max_speed", positive=True)
     if "contact_skin" in physics:

@@ -66,7 +66,7 @@ def make_context(config: Config, params, scene, forcing) -> Context:
     beam = None
     if config.bonds:
         with jax.named_scope("bond_forces"):
-            beam = bonds.beam_coefficients(params, scene, inv_mass, inv_inertia)
+            beam = bonds.beam_coefficients(params, scene, inv_mass, inv_inertia, config.beam_section)
     return Context(params, scene, forcing, mass, inertia, inv_mass, inv_inertia, free, beam)
 
 

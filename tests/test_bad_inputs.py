@@ -283,7 +283,6 @@ def _sq(x, y, s=1000.0):
 
 
 _WIND = sj.Forcing(wind=sj.forcing.constant(10.0, 0.0))
-_BUILD = "needs a check in scene/build.py (issue 15; reported to the lead)"
 
 API_CASES = [
     # id, call, what the message must say, xfail reason (a check outside this engineer's files)
@@ -322,9 +321,9 @@ API_CASES = [
     ("no-polygons", lambda: sj.scene_from_polygons([]), "no polygons given", None),
     ("self-bond", lambda: sj.scene_from_polygons([_sq(0, 0), _sq(1000, 0)], bonds=[(0, 0)]),
      "bonds a particle to itself", None),
-    ("overlapping-polygons", lambda: sj.scene_from_polygons([_sq(0, 0), _sq(500, 0)]), "overlap", _BUILD),
-    ("bond-across-a-gap", lambda: sj.scene_from_polygons([_sq(0, 0), _sq(101e3, 0)], bonds=[(0, 1)]), "apart",
-     _BUILD),
+    ("overlapping-polygons", lambda: sj.scene_from_polygons([_sq(0, 0), _sq(500, 0)]), "polygons 0 and 1 overlap: 5e+05 m^2", None),
+    ("bond-across-a-gap", lambda: sj.scene_from_polygons([_sq(0, 0), _sq(101e3, 0)], bonds=[(0, 1)]),
+     "bond (0, 1): the polygons are 1e+05 m apart", None),
     ("read-trajectory-missing", lambda: sj.read_trajectory("nothere.nc"), "nothere.nc' does not exist", None),
     ("read-scene-directory", lambda: sj.read_scene(Path.cwd()), "is a directory", None),
     ("read-image-directory", lambda: read_image(Path.cwd()), "is a directory", None),

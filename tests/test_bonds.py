@@ -88,3 +88,49 @@ def test_classic_end_forces_two_particles():
     assert float(L["moment_i"][0]) == pytest.approx(-4 * EI * psi / 1000.0, rel=1e-9)
     assert float(L["moment_j"][0]) == pytest.approx(-2 * EI * psi / 1000.0, rel=1e-9)
     assert abs(float(L["shear"][0])) == pytest.approx(6 * EI * psi / 1000.0**2, rel=1e-9)
+
+
+@pytest.mark.parametrize("section", ["circular", "rectangular"])
+def test_section_constants_two_particles(section):
+    """Axial stiffness E A / L and end moments 4 E I psi / L, 2 E I psi / L of one beam for both
+    sections against their closed forms: circle of radius r_b (A = pi r^2, I = pi r^4 / 4), or
+    rectangle 2 r_b wide and h deep (A = 2 r h, I = h (2 r)^3 / 12)."""
+    scene = chain(2, a=1000.0, fixed_first=False)
+    h = 2.0
+    params = sj.Params(beam_radius_ratio=0.5, zeta_b=0.0, thickness=h)
+    cfg = sj.Config.for_scene(scene, None, beam_section=section)
+    sc = scene.astype(jnp.float64)
+    ctx = make_context(cfg, params.astype(jnp.float64), sc, sj.Forcing().astype(jnp.float64))
+    r = 0.5 * np.sqrt(1e6 / np.pi)
+    A, I = (np.pi * r**2, np.pi * r**4 / 4) if section == "circular" else (2 * r * h, h * (2 * r) ** 3 / 12)
+    assert float(ctx.beam.k_n[0]) == pytest.approx(5e8 * A / 1000.0, rel=1e-12)
+    assert float(ctx.beam.k_b[0]) == pytest.approx(5e8 * I / 1000.0, rel=1e-12)
+    assert float(ctx.beam.radius[0]) == pytest.approx(r, rel=1e-12)
+    psi = 1e-6
+    L = bonds.beam_loads(ctx.beam, sc, jnp.zeros((2, 2)), jnp.array([psi, 0.0]), jnp.zeros((2, 2)), jnp.zeros(2))
+    assert float(L["moment_i"][0]) == pytest.approx(-4 * 5e8 * I * psi / 1000.0, rel=1e-9)
+    assert float(L["moment_j"][0]) == pytest.approx(-2 * 5e8 * I * psi / 1000.0, rel=1e-9)
+
+
+def test_rectangular_network_stiffness_does_not_depend_on_particle_size():
+    """The uniform-strain (Voigt) stiffness of the bond network (every bond's own length, direction
+    and stiffness) on two Voronoi blocks of the same size, one with 4x as many particles (mean
+    radius halved).  Per bond, the circular section's ``k_n L0^2 = E_b pi r_b^2 L0 ~ R^3`` and the
+    rectangular one's ``E_b 2 r_b h L0 ~ R^2``, against ``R^2`` of area per bond: so the ratio of the
+    two sections' moduli on one block is ``pi r_b / (2 h)`` and must follow the particle radius
+    (exactly 2x here, 1 % allowed for the spread of radii).  Both moduli also share the network's
+    edge effect: the block's boundary particles have fewer bonds (mean coordination 5.23 -> 5.61
+    from 200 to 800 particles), which stiffens the finer block by 5.0 % (rectangular, measured);
+    the rectangular modulus must stay within that edge effect (0.95 - 1.08x), the circular one must
+    halve."""
+    from seaice_jax.calibrate import build_specimen, voigt_estimate
+
+    blocks = [build_specimen(60e3, 120e3, n, builder="voronoi") for n in (200, 800)]
+    p = sj.Params()
+    radius = [float(np.mean(np.asarray(b.scene.radius)[np.asarray(b.scene.active)])) for b in blocks]
+    rect = [voigt_estimate(b, p, "rectangular")["network"]["modulus"] for b in blocks]
+    circ = [voigt_estimate(b, p, "circular")["network"]["modulus"] for b in blocks]
+    sections_ratio = [c / r for c, r in zip(circ, rect)]
+    assert sections_ratio[0] / sections_ratio[1] == pytest.approx(radius[0] / radius[1], rel=0.01)
+    assert 0.95 < rect[1] / rect[0] < 1.08
+    assert 0.45 < circ[1] / circ[0] < 0.58

@@ -2,9 +2,13 @@
 
 Needs the optional ``geo`` extra (``pip install roaring-landmask pyproj``); run once:
 
-    .venv/bin/python experiments/nares/build_kane_basin.py [--ice PATH] [--out seaice_jax/data/nares]
+    .venv/bin/python experiments/nares/build_kane_basin.py [--ice PATH] [--out DIR] [--figure FILE.png]
+    # regenerate the committed package data and figure:
+    .venv/bin/python experiments/nares/build_kane_basin.py --out seaice_jax/data/nares \
+        --figure experiments/nares/kane_basin_fit.png
 
-Writes, beside this script:
+Writes into ``--out`` (default ``out/nares`` at the repository root, git-ignored: the committed
+files in ``seaice_jax/data/nares/`` and ``experiments/nares/`` are rewritten only when named):
 
 * ``kane_basin_land.png``  land mask (1-bit PNG, white = land) on a 250 m polar-stereographic grid,
   from the GSHHG full-resolution level-1 shoreline shipped with ``roaring-landmask``;
@@ -12,7 +16,7 @@ Writes, beside this script:
   fitted similarity transform, gaps of up to 1 km between ice and coast closed, land removed;
 * ``kane_basin.json``      grid (projection, corner, pixel size), the fit and its quality, the
   provenance and licences of both sources, checksums;
-* ``kane_basin_fit.png``   the fit: coast, traced ice, ice on land.
+* ``kane_basin_fit.png``   the fit: coast, traced ice, ice on land (``--figure``; default: in ``--out``).
 
 The scene itself is built from these files by ``seaice_jax.scene.coast.nares_scene`` (CLI:
 ``seaice-jax init --scene nares``) and needs neither the extra nor the network.
@@ -36,6 +40,7 @@ sys.path.insert(0, str(HERE.parents[1]))
 from seaice_jax.scene import coast  # noqa: E402
 from seaice_jax.scene.image import clean_mask, ice_mask  # noqa: E402
 
+DEFAULT_OUT = HERE.parents[1] / "out" / "nares"  # git-ignored
 DEFAULT_ICE = HERE.parents[1].parent / "shared" / "data" / "nares" / "NaresStrait_06_26_2003_Trimmed.jpg"
 PIXEL = 250.0                 # m
 CENTRE_LONLAT = (-68.5, 79.3)  # Kane Basin
@@ -52,14 +57,29 @@ def sha256(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
-def main(argv=None) -> int:
+def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--ice", default=str(DEFAULT_ICE), help="traced ice extent (JPEG/PNG)")
-    ap.add_argument("--out", default=str(HERE.parents[1] / "seaice_jax" / "data" / "nares"),
-                    help="output folder (default: the package data folder seaice_jax/data/nares)")
+    ap.add_argument("--out", default=str(DEFAULT_OUT),
+                    help="output folder (default: out/nares at the repository root; the package data folder "
+                         "seaice_jax/data/nares holds the committed masks)")
+    ap.add_argument("--figure", default=None, help="the fit figure (default: kane_basin_fit.png in --out; "
+                    "the committed one is experiments/nares/kane_basin_fit.png)")
     ap.add_argument("--supersample", type=int, default=2, help="GSHHG test points per pixel side")
-    args = ap.parse_args(argv)
+    return ap
+
+
+def output_paths(args) -> list[Path]:
+    """Every file a run with these arguments writes: the two masks, their JSON, the fit figure."""
     out = Path(args.out)
+    return [out / "kane_basin_land.png", out / "kane_basin_ice.png", out / "kane_basin.json",
+            Path(args.figure) if args.figure else out / "kane_basin_fit.png"]
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    out = Path(args.out)
+    figure = output_paths(args)[-1]
     t0 = time.perf_counter()
     import pyproj  # noqa: F401  (the geo extra: fail early if it is missing)
     import roaring_landmask  # noqa: F401
@@ -107,6 +127,7 @@ def main(argv=None) -> int:
     ice_c = ice_f[r0:r1, c0:c1]
     xl = x_left + c0 * PIXEL
     yt = y_top - r0 * PIXEL
+    out.mkdir(parents=True, exist_ok=True)
     coast.save_mask_png(out / "kane_basin_land.png", land_c)
     coast.save_mask_png(out / "kane_basin_ice.png", ice_c)
 
@@ -139,9 +160,10 @@ def main(argv=None) -> int:
         "seconds": {"land": t_land, "fit": t_fit, "total": time.perf_counter() - t0},
     }
     (out / "kane_basin.json").write_text(json.dumps(meta, indent=1) + "\n")
-    _figure(HERE / "kane_basin_fit.png", land, ice_g, ice_f, fit, quality)  # the figure stays with the experiment
+    figure.parent.mkdir(parents=True, exist_ok=True)
+    _figure(figure, land, ice_g, ice_f, fit, quality)
     print(f"wrote {out}/kane_basin_land.png, kane_basin_ice.png ({land_c.shape[0]} x {land_c.shape[1]}), "
-          f"kane_basin.json, kane_basin_fit.png; ice area {meta['ice']['ice_area_km2']:.0f} km^2; "
+          f"kane_basin.json, {figure}; ice area {meta['ice']['ice_area_km2']:.0f} km^2; "
           f"total {meta['seconds']['total']:.0f} s")
     return 0
 

@@ -18,13 +18,23 @@ from pathlib import Path
 import numpy as np
 
 
-def main(argv=None):
+def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("parts", nargs="+", help="the run's netCDF outputs, in order")
     ap.add_argument("--out", default=None,
                     help="summary JSON to write (default: print only; the committed one is "
                          "experiments/nares/nares_run_summary.json, written only when named)")
     ap.add_argument("--merge", action="store_true", help="keep the frames already in --out")
+    return ap
+
+
+def output_paths(args) -> list[Path]:
+    """Every file a run with these arguments writes (none without --out)."""
+    return [Path(args.out)] if args.out is not None else []
+
+
+def main(argv=None):
+    ap = build_parser()
     args = ap.parse_args(argv)
     from seaice_jax.io import read_trajectory
 

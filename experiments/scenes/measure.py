@@ -153,11 +153,21 @@ def nares(out_dir: Path) -> dict:
     return res
 
 
-def main(argv=None) -> int:
+def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--out", default="/tmp/scenes_measure")
     ap.add_argument("--only", default="greenland,baffin,channel,nares")
-    a = ap.parse_args(argv)
+    return ap
+
+
+def output_paths(a) -> list[Path]:
+    """Every file a run with these arguments writes: the JSON record (and the Nares scene built)."""
+    out = Path(a.out)
+    return [out / "measure.json"] + ([out / "nares_new.nc"] if "nares" in a.only.split(",") else [])
+
+
+def main(argv=None) -> int:
+    a = build_parser().parse_args(argv)
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     res = {}

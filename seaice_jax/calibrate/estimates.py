@@ -9,12 +9,13 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..bonds import beam_section as _section
 from ..params import Params
 from .problem import make_problem
 from .specimen import Specimen
 
 
-def voigt_estimate(specimen: Specimen, params: Params) -> dict:
+def voigt_estimate(specimen: Specimen, params: Params, beam_section: str = "circular") -> dict:
     """Uniform-strain (Voigt) estimates of the 2D modulus and Poisson ratio (``docs/model.md`` 7).
 
     ``formula``: the section's closed form ``E = (2 Z phi / pi) k_n (k_n + k_t) / (3 k_n + k_t) / h``,
@@ -23,16 +24,17 @@ def voigt_estimate(specimen: Specimen, params: Params) -> dict:
     uniform-strain assumption evaluated exactly on this network (every bond's own length, direction
     and stiffness; no assumption ``L0 = 2R``): ``C = (1 / (A h)) sum_b L0^2 [k_n n n n n + k_t (t n)(t n)]``,
     ``E_yy = 1 / S_yyyy``, ``nu_yx = -S_xxyy / S_yyyy`` (plane stress, ``S = C^-1``).
+    ``beam_section``: ``Config.beam_section`` (:func:`seaice_jax.bonds.beam_section`).
     """
     sc = specimen.scene.to_numpy()
     ba = sc.bond_active
     i, j = sc.bond_i[ba], sc.bond_j[ba]
-    r_b = float(params.beam_radius_ratio) * 0.5 * (sc.radius[i] + sc.radius[j])
+    h = float(params.thickness)
+    _, a_b, i_b = _section(beam_section, float(params.beam_radius_ratio), 0.5 * (sc.radius[i] + sc.radius[j]), h)
     L0 = sc.bond_L0[ba]
     E_b = float(params.E_b)
-    k_n = E_b * np.pi * r_b**2 / L0
-    k_t = 12.0 * E_b * (np.pi * r_b**4 / 4.0) / L0**3
-    h = float(params.thickness)
+    k_n = E_b * a_b / L0
+    k_t = 12.0 * E_b * i_b / L0**3
     n_part = int(sc.active.sum())
     Z = 2.0 * int(ba.sum()) / n_part
     kn, kt = k_n.mean(), k_t.mean()
@@ -53,16 +55,17 @@ def voigt_estimate(specimen: Specimen, params: Params) -> dict:
 
 
 def modulus_study(specimen: Specimen, base: Params | None = None, ratios=(0.0125, 0.05, 0.1, 0.2, 0.3, 0.5, 1.0),
-                  E_b_values=(1e8, 5e8, 2.5e9)) -> dict:
+                  E_b_values=(1e8, 5e8, 2.5e9), beam_section: str = "circular") -> dict:
     """Effective modulus and Poisson ratio against ``E_b`` and ``beam_radius_ratio``, with the
-    Voigt estimates (:func:`voigt_estimate`) and their ratios."""
+    Voigt estimates (:func:`voigt_estimate`) and their ratios (``beam_section``: the
+    ``Config.beam_section``)."""
     base = base or Params()
-    prob = make_problem(specimen)
+    prob = make_problem(specimen, beam_section=beam_section)
     rows = []
     for r in ratios:
         p = base.replace(beam_radius_ratio=float(r))
         resp = prob.response(p)
-        v = voigt_estimate(specimen, p)
+        v = voigt_estimate(specimen, p, beam_section)
         E, El, nu = float(resp["modulus"]), float(resp["modulus_local"]), float(resp["poisson"])
         rows.append({"beam_radius_ratio": float(r), "E_b": float(p.E_b), "modulus": E, "modulus_local": El,
                      "poisson": nu, "voigt_formula_modulus": v["formula"]["modulus"],
@@ -80,4 +83,4 @@ def modulus_study(specimen: Specimen, base: Params | None = None, ratios=(0.0125
         E = float(prob.response(p0.replace(E_b=float(Eb)))["modulus"])
         lin.append({"E_b": float(Eb), "modulus": E, "modulus_over_E_b": E / Eb,
                     "linearity_error": E / (E0 * Eb / float(p0.E_b)) - 1.0})
-    return {"specimen": specimen.info, "by_radius_ratio": rows, "by_E_b": lin}
+    return {"specimen": specimen.info, "beam_section": beam_section, "by_radius_ratio": rows, "by_E_b": lin}

@@ -77,12 +77,13 @@ class Problem:
     has the exact implicit derivative for any ``x0`` (``x0`` itself carries none).
     """
 
-    def __init__(self, specimen: Specimen, *, cg_tol: float = 1e-11, cg_maxiter: int = 20000):
+    def __init__(self, specimen: Specimen, *, cg_tol: float = 1e-11, cg_maxiter: int = 20000,
+                 beam_section: str = "circular"):
         _require_x64()
         self.specimen = specimen
         sc = specimen.scene
         self.scene = sc.astype(F64)
-        self.config = specimen_config(specimen).replace(bonds=True)
+        self.config = specimen_config(specimen).replace(bonds=True, beam_section=beam_section)
         self.cg_tol = float(cg_tol)
         self.cg_maxiter = int(cg_maxiter)
         n = sc.n_particles
@@ -219,7 +220,8 @@ def _concrete_params(p) -> bool:
 
 
 def make_problem(specimen: Specimen, **kw) -> Problem:
-    """A :class:`Problem` for ``specimen`` (``cg_tol``, ``cg_maxiter``)."""
+    """A :class:`Problem` for ``specimen`` (``cg_tol``, ``cg_maxiter``, ``beam_section``: the
+    ``Config.beam_section`` of the beams, ``"circular"`` or ``"rectangular"``)."""
     return Problem(specimen, **kw)
 
 

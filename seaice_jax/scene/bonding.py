@@ -24,6 +24,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import SceneError
+from ..geometry import polygon_array  # noqa: F401  (re-exported: the scene modules use it from here)
 from .quantize import _shapely
 
 #: default distance tolerance of a shared edge, in mean cell diameters
@@ -78,17 +79,6 @@ def shared_edge_lengths(polygons, pairs, dist_tol: float, *, chunk: int = 4096) 
         ov = np.minimum(np.maximum(s0, s1), LA) - np.maximum(np.minimum(s0, s1), 0.0)
         out[c0:c0 + chunk] = np.where(close, np.maximum(ov, 0.0), 0.0).sum(axis=(1, 2))
     return out
-
-
-def polygon_array(polygons) -> np.ndarray:
-    """``[V, 2]`` vertex arrays (m) as a numpy array of shapely Polygons (vectorised)."""
-    shapely = _shapely()
-    if len(polygons) == 0:
-        return np.zeros(0, dtype=object)
-    vs = [np.asarray(p, dtype=np.float64) for p in polygons]
-    counts = np.array([len(v) for v in vs])
-    rings = shapely.linearrings(np.concatenate(vs), indices=np.repeat(np.arange(len(vs)), counts))
-    return np.asarray(shapely.polygons(rings), dtype=object)
 
 
 def candidate_pairs(polygons, dist_tol: float) -> np.ndarray:

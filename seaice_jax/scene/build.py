@@ -101,8 +101,9 @@ def scene_from_polygons(
       a :class:`Scene` (numpy arrays, float64).
 
     Raises:
-      SceneError: for a non-convex or degenerate polygon, a bond to itself or out of range, a
-        duplicate bond, or a capacity below the real size.
+      SceneError: for a non-convex or degenerate polygon, overlapping polygons, a bond to itself,
+        out of range or between polygons that are apart, a duplicate bond, or a capacity below
+        the real size (:func:`check_layout` states the tolerances).
     """
     polys = [geometry.clean_polygon(p, index=k) for k, p in enumerate(polygons)]
     n = len(polys)
@@ -133,6 +134,7 @@ def scene_from_polygons(
             raise SceneError(f"bonds: pair {tuple(uniq[counts > 1][0])} is listed twice")
     if not bond_fixed_pairs and len(pairs):
         pairs = pairs[~(fixed_arr[pairs[:, 0]] & fixed_arr[pairs[:, 1]])]
+    check_layout(polys, pairs)
 
     v_real = max(len(p) for p in polys)
     v_cap = v_real if vertex_capacity is None else int(vertex_capacity)
@@ -192,6 +194,60 @@ def scene_from_polygons(
         bond_theta_j0=np.zeros(b_cap),
         provenance=tuple(sorted(prov.items())),
     )
+
+
+#: largest overlap depth of two polygons, and largest gap a bond may span, in units of the smaller
+#: polygon's equivalent radius ``sqrt(A / pi)``.  Tessellations touch to round-off (1e-10 m); the
+#: contact tests start pairs up to 0.5 m into overlap with 564 m radii (9e-4); a bond is a beam
+#: across a shared edge, so a gap of a hundredth of a particle is not a shared edge.
+LAYOUT_TOL = 1e-2
+
+
+def check_layout(polygons: Sequence[np.ndarray], pairs: np.ndarray, *, tol: float = LAYOUT_TOL) -> None:
+    """Refuse polygons that overlap, and bonds between polygons that are apart (host, shapely).
+
+    The overlap *depth* of two polygons is ``2 A / P`` of their intersection (area ``A``,
+    perimeter ``P``): the width of a strip-shaped overlap.  A depth above ``tol`` times the smaller
+    polygon's equivalent radius, or a bonded pair whose boundaries are more than that apart, raises.
+
+    Args:
+      polygons: convex ``[V, 2]`` vertex arrays [m].
+      pairs: ``[B, 2]`` bonded particle indices.
+      tol: relative tolerance (see :data:`LAYOUT_TOL`).
+
+    Raises:
+      SceneError: naming the first offending pair, its depth or gap [m] and the limit.
+    """
+    import shapely
+
+    if len(polygons) < 2:
+        return
+    g = geometry.polygon_array(polygons)
+    r_eq = np.sqrt(np.abs(shapely.area(g)) / np.pi)
+    a, b = shapely.STRtree(g).query(g, predicate="intersects")
+    keep = a < b
+    a, b = a[keep], b[keep]
+    if len(a):
+        inter = shapely.intersection(g[a], g[b])
+        area, perim = shapely.area(inter), shapely.length(inter)
+        depth = np.where(perim > 0, 2.0 * area / np.where(perim > 0, perim, 1.0), 0.0)
+        limit = tol * np.minimum(r_eq[a], r_eq[b])
+        bad = np.flatnonzero(depth > limit)
+        if len(bad):
+            k = bad[np.argmax(depth[bad] / limit[bad])]
+            raise SceneError(
+                f"polygons {a[k]} and {b[k]} overlap: {area[k]:.4g} m^2, {depth[k]:.4g} m deep "
+                f"(limit {limit[k]:.3g} m = {tol:g} of the smaller equivalent radius); ice particles must not overlap")
+    if len(pairs):
+        i, j = np.asarray(pairs)[:, 0], np.asarray(pairs)[:, 1]
+        gap = shapely.distance(g[i], g[j])
+        limit = tol * np.minimum(r_eq[i], r_eq[j])
+        bad = np.flatnonzero(gap > limit)
+        if len(bad):
+            k = bad[np.argmax(gap[bad] / limit[bad])]
+            raise SceneError(
+                f"bond ({i[k]}, {j[k]}): the polygons are {gap[k]:.4g} m apart (limit {limit[k]:.3g} m = {tol:g} "
+                f"of the smaller equivalent radius); a bond joins polygons that share an edge")
 
 
 def polygons_of(scene: Scene) -> list[np.ndarray]:
