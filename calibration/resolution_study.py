@@ -33,6 +33,10 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--sizes", default="1000,4000,16000", help="particle counts, comma-separated")
     ap.add_argument("--sections", default="circular,rectangular", help="beam sections, comma-separated")
     ap.add_argument("--seed", type=int, default=0, help="seed of the cell generation")
+    ap.add_argument("--replot", action="store_true", help="redraw the figure from the record at --out only")
+    ap.add_argument("--uniform-cohesion", action="store_true",
+                    help="c_min = c_max = their Table 1 mean: separates the strengths' dependence on the number "
+                         "of particles drawn (the weakest of more draws) from that on the network")
     return ap
 
 
@@ -52,16 +56,18 @@ def _figure(rows, sections, path):
     labels = {"modulus": "effective modulus", "poisson": "Poisson ratio", "tensile_strength": "tensile strength",
               "compressive_strength": "compressive strength"}
     for ax, q in zip(axes, QUANTITIES):
-        for sec, mk in zip(sections, "os^"):
+        for sec, mk, ls, ms in zip(sections, "os^", ("-", "--", ":"), (9, 5, 4)):
             rs = sorted((r for r in rows if r["beam_section"] == sec), key=lambda r: r["mean_radius_m"])
             ref = rs[0][q]  # the finest block
-            ax.plot([r["mean_radius_m"] / 1e3 for r in rs], [r[q] / ref for r in rs], mk + "-", label=sec)
+            ax.plot([r["mean_radius_m"] / 1e3 for r in rs], [r[q] / ref for r in rs], marker=mk, ls=ls, ms=ms,
+                    label=sec)
         ax.axhline(1.0, color="0.6", lw=0.8)
         ax.set_xlabel("mean particle radius [km]")
         ax.set_title(f"{labels[q]} / finest")
         ax.grid(alpha=0.3)
     axes[0].legend()
-    fig.suptitle("calibration block, Table 1 parameters: resolution dependence by beam section")
+    fig.suptitle("calibration block, Table 1 parameters: resolution dependence by beam section "
+                 "(where one line shows, the two coincide)")
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=120)
 
@@ -69,6 +75,11 @@ def _figure(rows, sections, path):
 def main(argv=None):
     args = build_parser().parse_args(argv)
     json_path, figure_path = output_paths(args)
+    if args.replot:  # the figure from the record at --out, no computation
+        rec = json.loads(json_path.read_text())
+        _figure(rec["rows"], sorted({r["beam_section"] for r in rec["rows"]}), figure_path)
+        print(f"wrote {figure_path}", file=sys.stderr)
+        return
     import jax
 
     jax.config.update("jax_enable_x64", True)
@@ -80,6 +91,9 @@ def main(argv=None):
     sizes = [int(s) for s in args.sizes.split(",")]
     sections = [s.strip() for s in args.sections.split(",")]
     params = sj.Params()
+    if args.uniform_cohesion:
+        c = 0.5 * (params.c_min + params.c_max)
+        params = params.replace(c_min=c, c_max=c)
     rows = []
     for n in sizes:
         t0 = time.perf_counter()
@@ -105,7 +119,8 @@ def main(argv=None):
         summary[sec] = {q: {"coarse_over_fine": rs[0][q] / rs[-1][q],
                             "spread_rel": (max(r[q] for r in rs) - min(r[q] for r in rs)) / rs[-1][q]}
                         for q in QUANTITIES}
-    rec = {"script": "calibration/resolution_study.py", "params": "Table 1 (Params())", "seed": args.seed,
+    rec = {"script": "calibration/resolution_study.py",
+           "params": "Table 1 (Params())" + (", c_min = c_max = 48 kPa" if args.uniform_cohesion else ""), "seed": args.seed,
            "jax": jax.__version__, "device": str(jax.devices()[0]), "dtype": "float64", "rows": rows,
            "summary": summary}
     json_path.parent.mkdir(parents=True, exist_ok=True)

@@ -320,3 +320,28 @@ def test_full_fracture_run_matches_prediction(small):
         assert abs(r["gap"]) < 0.02
         assert abs(r["modulus_measured"] / r["modulus_predicted"] - 1) < 0.01
         assert r["broken_bonds_final"] > 0
+
+
+@pytest.mark.slow  # 40-80 s on 2 CPU cores (the fit compiles its own program); issue 15 item 3
+def test_fit_with_the_rectangular_beam_section(small):
+    """Calibration works with ``beam_section = "rectangular"``: on the same block, the modulus and
+    tensile strength of a known parameter set (rectangular beams) are fitted back from E_b and the
+    cohesion scale a factor 2 away; the circular section's modulus at the same E_b differs by the
+    closed-form ratio of the two section areas (pi r_b / (2 h), averaged over the bonds) -- the
+    fit really used the rectangular beams."""
+    spec, prob_c = small
+    prob = cal.make_problem(spec, beam_section="rectangular")
+    true = sj.Params(E_b=2e8, thickness=2.0)
+    t = _targets_of(prob, true)
+    targets = cal.Targets(modulus=t.modulus, tensile_strength=t.tensile_strength)
+    start = true.replace(E_b=1e8, c_min=2 * true.c_min, c_max=2 * true.c_max)
+    res = cal.fit(prob, targets, start, cal.FitOptions(parameters=("E_b", "cohesion_scale")))
+    assert res.converged, res.message
+    # the modulus is linear in E_b, so E_b is off by exactly the modulus' relative error, which
+    # convergence bounds by the target's tolerance (measured: 1.25e-3)
+    assert abs(float(res.params.E_b) / 2e8 - 1) <= targets.tol("modulus") * (1 + 1e-6)
+    assert abs(float(res.params.c_min) / true.c_min - 1) <= 2 * targets.tol("tensile_strength")
+    sc = spec.scene.to_numpy()
+    r_b = true.beam_radius_ratio * 0.5 * (sc.radius[sc.bond_i] + sc.radius[sc.bond_j])[sc.bond_active]
+    E_circ = float(prob_c.response(true.astype(F64))["modulus"])
+    assert E_circ / t.modulus == pytest.approx(np.pi * np.mean(r_b) / (2 * true.thickness), rel=0.05)

@@ -15,6 +15,7 @@ def _leaves(state):
     return jax.tree_util.tree_leaves(jax.device_get(state))
 
 
+@pytest.mark.slow  # 55 s alone (two contact + fracture compiles); test_io restarts from a frame by default
 def test_resumed_contact_run_equals_the_uninterrupted_run(tmp_path):
     sheet = sj.sheet(6, 5, spacing=2000.0)
     pack = sj.scene_from_polygons(sj.scene.build.polygons_of(sheet), fixed=sheet.fixed, bonds="none")

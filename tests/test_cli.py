@@ -10,6 +10,7 @@ from seaice_jax import runconfig
 from seaice_jax.cli import main
 
 
+@pytest.mark.slow  # 70 s alone on 2 CPU cores (the whole 1.5 h default run, three compiles); issue 15 item 3
 def test_default_scene_runs_breaks_and_summarises(tmp_path, capsys):
     """The main job (issue 15, item 1): the default run, as shipped, breaks ice -- the sheet is a
     cantilever from its coast under a wind along it, and the bending stress at the coast passes the

@@ -191,6 +191,7 @@ def _face_energy(params, scene, st):
     return ke, u_e, w_p, a_p, area
 
 
+@pytest.mark.slow  # 30-60 s (every-20-steps frames); the plastic collision energy balance stays in the default run
 def test_elastic_collision_energy_never_increases():
     params = sj.Params()  # zeta_r = 1 (Table 1)
     frames = []

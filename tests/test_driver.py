@@ -148,8 +148,10 @@ def test_an_interrupt_during_compilation_stops_cleanly(tmp_path, monkeypatch):
     """SIGINT while the chunk compiles (sent from inside the build of the chunk function, so it
     arrives during the compile phase): the compile is let finish, no step is taken, the error
     says so, the output file is closed (readable, the scene and no frames) and the handlers are
-    restored -- no traceback from inside XLA."""
+    restored -- no traceback from inside XLA.  (Beams only: what is tested is the signal handling
+    around a compile, and a contact + fracture chunk would take 40-60 s to compile on 2 cores.)"""
     sheet, forcing, config = _breaking_sheet()
+    config = config.replace(contact=False, fracture=False)
     plan = driver.prepare(sheet, [PARAMS], forcing, config, duration=500.0, dt=0.25, output_interval=250.0)
     out = tmp_path / "compile_cut.nc"
     writer = driver._writer(out, sheet, plan, [PARAMS], forcing, None, False)

@@ -60,6 +60,7 @@ def test_grad_matches_central_differences(setup):
         assert np.isfinite(g) and rel < 1e-4, name
 
 
+@pytest.mark.slow  # 20-45 s (its own padded program); the unpadded gradient tests stay in the default run
 def test_padding_gives_no_nan_in_values_or_gradients(setup):
     scene, forcing, cfg, base, dt = setup
     sc, fo = scene.astype(F64), forcing.astype(F64)

@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..config import BEAM_SECTIONS
 from ..errors import ConfigError, read_toml
 from ..params import Params
 from .coords import FIT_VARIABLES
@@ -23,7 +24,8 @@ from .specimen import Specimen
 from .targets import _PRED_KEY, Targets
 
 
-_CONFIG_TABLES = {"specimen", "targets", "tolerance", "sources", "fit", "params", "verify", "output"}
+_CONFIG_TABLES = {"specimen", "targets", "tolerance", "sources", "fit", "params", "physics", "verify", "output"}
+_PHYSICS_KEYS = {"beam_section"}
 _SPECIMEN_KEYS = {"builder", "width", "height", "n_particles", "seed", "cohesion_seed", "pixel_size", "lloyd_steps"}
 _FIT_KEYS = {f.name for f in dataclasses.fields(FitOptions)}
 _VERIFY_KEYS = {"enabled", "loads", "strain_rate", "start_fraction", "end_fraction", "contact",
@@ -42,6 +44,12 @@ class CalibrationConfig:
     verify: dict
     output: dict
     source: str
+    physics: dict = dataclasses.field(default_factory=dict)
+
+    @property
+    def beam_section(self) -> str:
+        """``Config.beam_section`` of the specimen's beams (``[physics] beam_section``)."""
+        return self.physics.get("beam_section", "circular")
 
 
 def _check(table, allowed, where):
@@ -90,6 +98,10 @@ def load_config(path) -> CalibrationConfig:
         if n not in FIT_VARIABLES:
             raise ConfigError(f"{name}:fit.parameters: unknown variable {n!r}; known: {', '.join(FIT_VARIABLES)}")
     start = Params.from_dict(data.get("params", {}), where=f"{name}:params")
+    phys = dict(data.get("physics", {}))
+    _check(phys, _PHYSICS_KEYS, f"{name}:physics")
+    if "beam_section" in phys and phys["beam_section"] not in BEAM_SECTIONS:
+        raise ConfigError(f"{name}:physics.beam_section = {phys['beam_section']!r}: expected one of {BEAM_SECTIONS}")
     ver = dict(data.get("verify", {}))
     _check(ver, _VERIFY_KEYS, f"{name}:verify")
     out = dict(data.get("output", {}))
@@ -98,16 +110,19 @@ def load_config(path) -> CalibrationConfig:
     # configuration shipped in the repository never rewrites the committed results beside it
     out = {k: str(Path(v).resolve()) for k, v in out.items()}
     return CalibrationConfig(specimen=spec, targets=targets, fit=fit_opts, start=start, verify=ver, output=out,
-                             source=str(path))
+                             source=str(path), physics=phys)
 
 
-def fitted_toml(result: FitResult, specimen: Specimen, *, command: str = "", verification: dict | None = None) -> str:
+def fitted_toml(result: FitResult, specimen: Specimen, *, command: str = "", verification: dict | None = None,
+                beam_section: str = "circular") -> str:
     """The fitted parameters as a run configuration that ``seaice-jax run`` accepts.
 
     A ``[params]`` table (every field), preceded by a comment block with the calibration record,
     and a ``[scene]`` -- the built-in sheet with cells of the specimen's mean area, because the
     beam parameters are tied to the particle size (``k_n = E_b pi (r R)^2 / L0`` grows with ``R``,
-    so the same ``E_b`` and ``beam_radius_ratio`` on other cells give another modulus).
+    so the same ``E_b`` and ``beam_radius_ratio`` on other cells give another modulus), and a
+    ``[physics]`` table with the ``beam_section`` fitted (the rectangular section's modulus does not
+    depend on the cell size; the strengths' weakest-link dependence remains).
     """
     rel = result.relative_errors()
     spacing = math.sqrt(specimen.mean_cell_area)
@@ -137,6 +152,7 @@ def fitted_toml(result: FitResult, specimen: Specimen, *, command: str = "", ver
     lines += ["", "[scene]", 'builtin = "sheet"', "", "[scene.sheet]", "nx = 30", "ny = 15",
               f"spacing = {spacing:.6g}   # m, sqrt(mean cell area of the specimen)", "jitter = 0.3", "seed = 0",
               'wall = "east"', "", result.params.to_toml().rstrip(), "",
+              "[physics]", f'beam_section = "{beam_section}"', "",
               "[wind]", 'kind = "ramp"', "velocity = [22.0, 0.0]", "ramp_hours = 24.0", "",
               "[run]", "hours = 6.0", 'dt = "auto"', "output_interval_s = 1800.0", 'precision = "float64"', ""]
     return "\n".join(lines)

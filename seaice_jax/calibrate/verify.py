@@ -28,7 +28,8 @@ def verify(specimen: Specimen, params: Params, load: str = "tension", *, strain_
            start_fraction: float = 0.7, end_fraction: float = 2.0, frame_strain: float | None = None,
            frames_per_segment: int = 100, contact: bool = False, relaxation_damping: float = 0.0,
            dt_fraction: float = 0.5, problem: Problem | None = None, stop_after_drop: float = 0.5,
-           from_rest: bool = False, progress: Callable[[str], None] | None = None) -> dict:
+           from_rest: bool = False, beam_section: str | None = None,
+           progress: Callable[[str], None] | None = None) -> dict:
     """The full, non-smooth run: the specimen with fracture on, loaded to failure at ``strain_rate``.
 
     The run starts *on the quasi-static path*: at ``start_fraction`` x the predicted first-failure
@@ -58,7 +59,9 @@ def verify(specimen: Specimen, params: Params, load: str = "tension", *, strain_
         raise ConfigError(f"verify: load = {load!r}: expected 'tension' or 'compression'")
     say = progress or (lambda s: None)
     sign = 1.0 if load == "tension" else -1.0
-    prob = problem or make_problem(specimen)
+    if beam_section is None:  # the problem's (the fit's) section, else the default
+        beam_section = problem.config.beam_section if problem is not None else "circular"
+    prob = problem or make_problem(specimen, beam_section=beam_section)
     p64 = params.astype(F64)
     pred = jax.jit(lambda p: predict(prob, p))(p64)
     lam_pred = float(pred[load]["strain"])
@@ -71,7 +74,8 @@ def verify(specimen: Specimen, params: Params, load: str = "tension", *, strain_
     lam0 = start_fraction * lam_pred
     lam1 = end_fraction * lam_pred
     forcing = Forcing(boundary_velocity=sign * strain_rate * u1 * fixed[:, None])
-    cfg = specimen_config(specimen, forcing, fracture=True, contact=contact, relaxation_damping=relaxation_damping)
+    cfg = specimen_config(specimen, forcing, fracture=True, contact=contact, relaxation_damping=relaxation_damping,
+                          beam_section=beam_section)
     if contact:
         cfg = contact_mod.sized_config(cfg, sc)
     t_e = time.perf_counter()
@@ -95,7 +99,7 @@ def verify(specimen: Specimen, params: Params, load: str = "tension", *, strain_
     if from_rest:
         st = st.replace(vel=jnp.asarray(sign * strain_rate * u1 * fixed[:, None]), omega=jnp.zeros_like(st.omega))
 
-    cfg_nf = specimen_config(specimen)
+    cfg_nf = specimen_config(specimen, beam_section=beam_section)
     ctx = make_context(cfg_nf, p64, d_sc, Forcing().astype(F64))
     n = sc.n_particles
     top_m = np.zeros(n, bool)

@@ -97,9 +97,11 @@ def calibrate_command(args) -> int:
         f"mean cell area {spec.mean_cell_area / 1e6:.4g} km^2 ({spec.info['build_s']:.1f} s)")
     say("  targets: " + ", ".join(f"{k} = {v:.6g}" for k, v in cc.targets.items()))
     say(f"  fitting {list(opts.parameters)} with {opts.optimizer} (log space)")
-    problem = make_problem(spec)
+    problem = make_problem(spec, beam_section=cc.beam_section)
+    if cc.beam_section != "circular":
+        say(f"  beam section: {cc.beam_section}")
     report = {"config": str(args.config), "specimen": spec.info, "targets": dict(cc.targets.items()),
-              "sources": cc.targets.sources, "fit_options": _jsonable(dataclasses.asdict(opts))}
+              "sources": cc.targets.sources, "fit_options": _jsonable(dataclasses.asdict(opts)), "beam_section": cc.beam_section}
     try:
         res = fit(problem, cc.targets, cc.start, opts, progress=say)
     except CalibrationError as e:
@@ -144,7 +146,7 @@ def calibrate_command(args) -> int:
             say(f"  wrote {fig}")
     Path(out).parent.mkdir(parents=True, exist_ok=True)
     Path(out).write_text(fitted_toml(res, spec, command=f"seaice-jax calibrate {args.config}",
-                                     verification=verification or None))
+                                     verification=verification or None, beam_section=cc.beam_section))
     report["wall_s"] = time.perf_counter() - t0
     Path(report_path).write_text(json.dumps(_jsonable(report), indent=2))
     say(f"  wrote {out} and {report_path} ({report['wall_s']:.1f} s in all)")
