@@ -86,6 +86,8 @@ DEFAULTS = [
     ("experiments/nares/build_kane_basin.py", [], {}),
     ("experiments/nares/summarize_run.py", ["nares_run_part9.nc"], {}),
     ("experiments/scenes/measure.py", [], {}),
+    ("experiments/nares/snapshots.py", ["nares_run_part5.nc", "--hours", "24,36"], {}),
+    ("experiments/nares/figures.py", [], {}),
     ("experiments/specimen/specimen.py", [], {}),
     ("experiments/specimen/specimen.py", ["--quick"], {}),
     ("seaice-jax calibrate", ["calibration/geophysical.toml"], {}),
@@ -114,6 +116,9 @@ REGENERATE = [
     ("experiments/nares/summarize_run.py", ["nares_run_part9.nc", "--merge",
                                             "--out", "experiments/nares/nares_run_summary.json"], {}),
     ("experiments/specimen/specimen.py", ["--out-dir", "experiments/specimen"], {}),
+    ("experiments/nares/snapshots.py", ["nares_run_part5.nc", "--hours", "24,36",
+                                        "--out-dir", "experiments/nares/snapshots"], {}),
+    ("experiments/nares/figures.py", ["--out", "experiments/nares/figures"], {}),
 ]
 
 

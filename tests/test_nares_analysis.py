@@ -1,0 +1,154 @@
+"""The Nares analysis scripts (experiments/nares/snapshots.py, figures.py; issue 12): the power-law
+exponent's estimator, the export through a gate, and the compact snapshot files.  No run output or
+shared data needed: synthetic samples and toy scenes only."""
+
+from __future__ import annotations
+
+import importlib.util
+import sys
+from pathlib import Path
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+NARES = Path(__file__).resolve().parents[1] / "experiments" / "nares"
+
+
+def _load(name):
+    key = f"nares_{name}"
+    if key not in sys.modules:
+        spec = importlib.util.spec_from_file_location(key, NARES / f"{name}.py")
+        mod = importlib.util.module_from_spec(spec)
+        sys.modules[key] = mod
+        spec.loader.exec_module(mod)
+    return sys.modules[key]
+
+
+snapshots = _load("snapshots")
+figures = _load("figures")
+
+
+def _pareto(rng, alpha, xmin, n):
+    """Continuous power law p(x) ~ x^-alpha on [xmin, inf): inverse CDF of a uniform draw."""
+    return xmin * (1.0 - rng.random(n)) ** (-1.0 / (alpha - 1.0))
+
+
+def test_mle_recovers_a_known_exponent():
+    rng = np.random.default_rng(12)
+    alpha, xmin, n = 1.8, 2.76, 20000
+    x = np.concatenate([_pareto(rng, alpha, xmin, n), rng.uniform(0.1, 0.99 * xmin, 5000)])  # + values below xmin
+    a, se, m = figures.pareto_mle(x, xmin)
+    assert m == n  # only the tail counts
+    assert se == pytest.approx((a - 1.0) / np.sqrt(n), rel=1e-12)
+    assert abs(a - alpha) < 3 * se, (a, se)
+    # a wrong xmin (a tenth of the true one, so every value is 10x above it) gives a biased exponent
+    b, se_b, _ = figures.pareto_mle(x[x >= xmin], xmin / 10)
+    assert abs(b - alpha) > 10 * se_b
+
+
+def test_mle_closed_form_and_standard_error():
+    # every value e * xmin: sum ln(x / xmin) = n exactly, so alpha = 2 and the error is 1 / sqrt(n)
+    n = 400
+    a, se, m = figures.pareto_mle(np.full(n, np.e * 3.0), 3.0)
+    assert (m, a) == (n, pytest.approx(2.0, rel=1e-12))
+    assert se == pytest.approx(1.0 / np.sqrt(n), rel=1e-12)
+    # the standard error is the spread of the estimate over samples (200 samples of 500 values)
+    rng = np.random.default_rng(5)
+    est = np.array([figures.pareto_mle(_pareto(rng, 2.2, 1.0, 500), 1.0)[0] for _ in range(200)])
+    assert np.std(est) == pytest.approx((2.2 - 1.0) / np.sqrt(500), rel=0.2)
+    # too small a tail: no estimate
+    assert np.isnan(figures.pareto_mle([5.0], 1.0)[0])
+    with pytest.raises(ValueError):
+        figures.pareto_mle([1.0, 2.0], 0.0)
+
+
+def _toy_scene():
+    """Six particles: 0-3 free ice north of a gate along y = 0 (a = (-10, 0) km -> b = (10, 0) km,
+    downstream to the south), 4 a fixed coast particle, 5 free ice already south of the gate."""
+    x_ref = np.array([[-5e3, 2e3], [0.0, 3e3], [5e3, 1e3], [8e3, 4e3], [-9e3, 1e3], [2e3, -5e3]])
+    return SimpleNamespace(x_ref=x_ref, area=np.array([1.0e6, 2.0e6, 3.0e6, 4.0e6, 5.0e6, 6.0e6]),
+                           active=np.ones(6, bool), fixed=np.array([False] * 4 + [True, False]))
+
+
+def test_export_through_a_gate_is_the_mass_of_the_ice_moved_across():
+    sc = _toy_scene()
+    gate = {"a": (-10e3, 0.0), "b": (10e3, 0.0), "y_max": None}
+    assert snapshots.gate_normal(gate["a"], gate["b"]) == pytest.approx([0.0, -1.0])
+    rho_h = 900.0 * 1.0
+    pos = sc.x_ref.copy()
+    assert snapshots.exported_mass(sc, pos, rho_h, gate) == 0.0  # particle 5 started south: not export
+    pos[1] = (0.0, -2e3)  # 2 km^2 across
+    pos[2] = (5e3, -0.5e3)  # 3 km^2 across
+    pos[3] = (8e3, 0.5e3)  # moved south but still north of the gate
+    pos[4] = (-9e3, -1e3)  # a fixed particle never counts
+    assert snapshots.exported_mass(sc, pos, rho_h, gate) == pytest.approx(rho_h * 5.0e6, rel=1e-15)
+    # frames [T, N, 2] give one value per frame; the same as diagnostics.exported_area's net area
+    # here (no ice of the first frame downstream moves), times rho h
+    from seaice_jax.diagnostics import exported_area
+
+    both = np.stack([sc.x_ref, pos])
+    m = snapshots.exported_mass(sc, both, rho_h, gate)
+    assert m == pytest.approx([0.0, rho_h * 5.0e6])
+    assert rho_h * exported_area(sc, both, gate["a"], snapshots.gate_normal(gate["a"], gate["b"]))[-1] == \
+        pytest.approx(m[-1])
+    # the y_max bound: ice that crosses the line's extension north of y_max is not export
+    tilted = {"a": (-10e3, 0.0), "b": (10e3, -10e3), "y_max": 0.0}  # line y = -x/2 - 5 km; south-west side
+    pos2 = sc.x_ref.copy()
+    pos2[0] = (-30e3, 8e3)  # across the extended line (y < -x/2 - 5 km) but north of y_max = 0
+    pos2[1] = (0.0, -8e3)  # across the gate itself
+    assert snapshots.exported(sc, pos2, tilted).tolist() == [False, True, False, False, False, False]
+    assert snapshots.exported_mass(sc, pos2, rho_h, tilted) == pytest.approx(rho_h * 2.0e6)
+
+
+def test_the_nares_gate_geometry():
+    # the gate's documented geometry: normal towards Smith Sound within 5 deg of the wind (-122.8 deg)
+    n = snapshots.gate_normal(snapshots.GATE["a"], snapshots.GATE["b"])
+    assert np.degrees(np.arctan2(n[1], n[0])) == pytest.approx(-125.4, abs=0.1)
+    # Smith Sound (south of the gate); the basin north of it; the strait west of the island (beyond the
+    # line, south of A: counts); a western inlet of Kane Basin beyond the line's extension but north of A
+    pts = np.array([[60e3, 5e3], [60e3, 25e3], [20e3, 30e3], [5e3, 50e3]])
+    assert snapshots.downstream(pts).tolist() == [True, False, True, False]
+
+
+def test_snapshot_round_trip(tmp_path):
+    rng = np.random.default_rng(3)
+    n, nb = 37, 101  # a bond count that is not a multiple of 8: packbits pads
+    bonds = rng.random(nb) < 0.6
+    pos = rng.normal(1e5, 3e4, (n, 2))
+    theta = rng.normal(0, 1, n)
+    labels = rng.integers(-1, 20, n)
+    p = snapshots.write_snapshot(tmp_path / "nares_36h.npz", time_s=36 * 3600.0, positions=pos, theta=theta,
+                                 bond_intact=bonds, labels=labels, fingerprint="abc", c_min=40e3, c_max=56e3,
+                                 rho_h=900.0, source="part.nc")
+    s = snapshots.read_snapshot(p)
+    assert s["bond_intact"].dtype == bool and s["bond_intact"].shape == (nb,)
+    assert np.array_equal(s["bond_intact"], bonds)
+    assert np.array_equal(s["floe_labels"], labels)
+    assert np.array_equal(s["positions"], pos.astype(np.float32).astype(np.float64))
+    assert np.max(np.abs(s["positions"] - pos)) < 0.02  # float32: centimetres at 100 km
+    assert np.array_equal(s["theta"], theta.astype(np.float32))
+    assert (s["time_s"], s["c_min"], s["c_max"], s["rho_h"], s["fingerprint"], s["source"]) == \
+        (36 * 3600.0, 40e3, 56e3, 900.0, "abc", "part.nc")
+    assert snapshots.snapshot_name(36) == "nares_36h.npz"
+
+
+def test_scene_npz_round_trip_keeps_polygons_and_topology(tmp_path):
+    from seaice_jax.diagnostics import damage, floe_labels
+
+    # three squares in a row, the first fixed; bonds 0-1, 1-2 and a padding bond
+    sq = np.array([[-1, -1], [1, -1], [1, 1], [-1, 1]], float) * 500.0
+    tri = np.array([[-1, -1], [1, -1], [0, 1], [0, 1]], float) * 500.0  # 3 real vertices, padded
+    sc = SimpleNamespace(x_ref=np.array([[0.0, 0.0], [1e3, 0.0], [2e3, 0.0]]), area=np.array([1e6, 1e6, 5e5]),
+                         active=np.ones(3, bool), fixed=np.array([True, False, False]),
+                         n_vertices=np.array([4, 4, 3]), vertices=np.stack([sq, sq, tri]),
+                         bond_i=np.array([0, 1, 0]), bond_j=np.array([1, 2, 0]), bond_active=np.array([True, True, False]))
+    p = snapshots.write_scene_npz(tmp_path / "scene.npz", sc, name="toy")
+    r = snapshots.read_scene_npz(p)
+    assert r.fingerprint == snapshots.scene_fingerprint(sc) and r.name == "toy"
+    assert np.array_equal(r.vertices, sc.vertices.astype(np.float32))  # padding repeats the last vertex
+    for k in ("x_ref", "area", "active", "fixed", "n_vertices", "bond_i", "bond_j", "bond_active"):
+        assert np.array_equal(getattr(r, k), getattr(sc, k)), k
+    intact = np.array([True, False, True])
+    assert np.array_equal(damage(r, intact), [0, 1, 1])
+    assert floe_labels(r, intact, include_fixed=False)[0] == 2
