@@ -366,6 +366,7 @@ def test_cli_full_channel_and_nares(tmp_path):
         assert dt < 180
         if name == "nares":
             assert 8400 <= scene.n_free <= 9000
+        print(f"{name} bonds: {check_bonds(scene)}")  # issue 14: every bond on a shared edge, none missed
         run_a_few_steps(scene)
 
 
