@@ -253,6 +253,7 @@ def test_unreachable_strength_ratio_ends_with_clear_message(small):
     assert "cannot be reached" in msg and "rank 1 < 2 targets" in msg
 
 
+@pytest.mark.slow  # 35-80 s: the 5-parameter fit of the `fitted` fixture (shared with the slow fit test)
 def test_fitted_toml_is_a_run_configuration(small, fitted, tmp_path):
     spec, prob = small
     res = fitted[0]
@@ -264,6 +265,7 @@ def test_fitted_toml_is_a_run_configuration(small, fitted, tmp_path):
     for k, v in res.params.to_dict().items():
         assert abs(p[k] - v) <= 1e-9 * abs(v), k
     assert abs(float(np.mean(spec_run.scene.area[np.asarray(spec_run.scene.active)])) / spec.mean_cell_area - 1) < 0.05
+    assert spec_run.physics == {"beam_section": "circular"}  # the fit's beam section goes with it
     text = path.read_text()
     assert "not determined: sigma_Nc" in text and "tension: decided by the tension_cutoff branch" in text
 
