@@ -404,6 +404,8 @@ def drive(plan: Plan, scene: Scene, params: Sequence[Params], forcing: Forcing, 
             treedef, [0 if leaf is d_scene.cohesion_u else None for leaf in leaves])
     if state is None:
         state = initial_state(scene, dtype)
+    else:
+        state = rebase_clock(state, dt)
     if batched and np.ndim(state.u) == 2:
         state = prepare_state(config, state, d_scene)
         state = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (nb,) + jnp.shape(x)), state)
@@ -598,6 +600,20 @@ def largest_batch(bytes_per_member: float, budget_bytes: float, fixed_bytes: flo
 def chunk_fn_traces(fn) -> int | None:
     n = getattr(fn, "n_traces", None)
     return None if n is None else n[0]
+
+
+def rebase_clock(state: State, dt: float) -> State:
+    """A state whose clock ``time = time0 + step dt`` was counted with another ``dt`` (the final
+    state of a run at another step, e.g. a run continued at a new ``dt``) restarts its count:
+    ``time0 = time``, ``step = 0``.  The step computes ``t = time0 + (step + 1) dt``, so without this
+    the frame times, the forcing's time and a divergence report would all be wrong.  A state counted
+    with this ``dt`` (an exact restart: a checkpoint, a restart frame) is returned unchanged, so
+    that it continues bit for bit."""
+    time, time0, step = (np.asarray(x) for x in _fetch((state.time, state.time0, state.step)))
+    counted = time0 + step.astype(time.dtype) * np.asarray(dt, time.dtype)
+    if np.all(np.abs(counted - time) <= 1e-12 * np.maximum(np.abs(time), abs(float(dt)))):
+        return state
+    return state.replace(time0=jnp.asarray(time, state.time.dtype), step=jnp.zeros_like(state.step))
 
 
 def prepare_state(config: Config, state: State, d_scene) -> State:

@@ -184,3 +184,21 @@ def test_vary_options_make_the_members_and_name_bad_parts():
         parse_vary(["E_b=4e8,big"])
     with pytest.raises(ConfigError, match="expected NAMES=VALUES"):
         parse_vary(["E_b"])
+
+
+def test_a_run_continued_at_another_dt_keeps_the_right_clock():
+    """The final state of a run at dt = 0.5 s continued at dt = 1 s: the frames are at 50, 55 and
+    60 s (before the fix, the continuation counted its steps from the first run's step count with
+    the new dt: 50, 105, 110 s).  A continuation at the same dt keeps the count, so it equals the
+    uninterrupted run bit for bit."""
+    sc = sj.sheet(4, 3, 1000.0, wall="east")
+    f = sj.Forcing(wind=sj.forcing.constant(22.0, 0.0))
+    a = sj.run(sc, sj.Params(), f, duration=50.0, dt=0.5, output_interval=5.0, progress=False)
+    b = sj.run(sc, sj.Params(), f, duration=10.0, dt=1.0, output_interval=5.0, state=a.final_state, primed=True,
+               progress=False)
+    np.testing.assert_allclose(b.times, [50.0, 55.0, 60.0], rtol=0, atol=1e-9)
+    whole = sj.run(sc, sj.Params(), f, duration=60.0, dt=0.5, output_interval=5.0, progress=False)
+    rest = sj.run(sc, sj.Params(), f, duration=10.0, dt=0.5, output_interval=5.0, state=a.final_state, primed=True,
+                  progress=False)
+    np.testing.assert_array_equal(rest.times, whole.times[-3:])
+    np.testing.assert_array_equal(rest.positions[-1], whole.positions[-1])

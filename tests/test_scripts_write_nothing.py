@@ -79,6 +79,8 @@ DEFAULTS = [
     ("benchmarks/bench_ensemble.py", [], {}),
     ("benchmarks/bench_grad_memory.py", [], {}),
     ("benchmarks/stability_broken.py", [], {}),
+    ("benchmarks/extremes.py", [], {"platform": "cpu"}),
+    ("benchmarks/extremes.py", [], {"platform": "gpu"}),
     # analyze needs a run: the documented one, and the scene file whose old default
     # (RUN_results.png beside the run) was the committed channel_results.png
     ("experiments/analyze.py", ["experiments/channel/channel_run.nc", "--preset", "channel"], {}),
@@ -109,6 +111,7 @@ REGENERATE = [
     ("benchmarks/bench_ensemble.py", ["--write-results"], {}),
     ("benchmarks/bench_grad_memory.py", ["--write-results"], {}),
     ("benchmarks/stability_broken.py", ["--out", "benchmarks/results/stability_pack300.json"], {}),
+    ("benchmarks/extremes.py", ["--write-results"], {"platform": "cpu"}),
     ("experiments/analyze.py", ["experiments/channel/channel_run.nc", "--preset", "channel",
                                 "--out", "experiments/channel/channel_results.png"], {}),
     ("experiments/nares/build_kane_basin.py", ["--out", "seaice_jax/data/nares",
