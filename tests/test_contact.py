@@ -241,6 +241,7 @@ def test_float32_collision():
 
 
 # ----------------------------------------------------------------------------- force balance
+@pytest.mark.slow  # 17-38 s (issue 15 item 3: the default run was 10 min 28 s alone at 82b5016)
 def test_wind_against_coast_force_balance():
     """A floe blown against a fixed coastline particle comes to rest with k_e A = wind drag.
 
@@ -282,6 +283,7 @@ PUSH = sj.Config(bonds=False, wind=False, ocean_drag=False, spin_drag=False, ext
                  contact_skin=400.0)
 
 
+@pytest.mark.slow  # 15-35 s per push (issue 15 item 3: the default run was 10 min 28 s alone at 82b5016)
 @pytest.mark.parametrize("push", [0.5, 2.0])
 def test_coulomb_limit_sliding_along_a_wall(push):
     """A floe pressed against a fixed wall (normal load F_N) and pushed along it (push x mu_r F_N):

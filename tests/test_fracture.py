@@ -172,6 +172,7 @@ def test_stress_patch_hexagonal_matches_boundary_traction():
     assert abs(sxy_v - sxy_h) < 0.05 * scale
 
 
+@pytest.mark.slow  # 12-27 s; the hexagonal stress patch stays (issue 15 item 3: the default run was 10 min 28 s alone at 82b5016)
 def test_stress_patch_voronoi_mean_matches_boundary_traction():
     """Issue check 1 (irregular Voronoi cells): the area-weighted mean interior stress within 5%;
     the per-particle scatter is reported (it is not small: the non-local stress of an irregular cell
@@ -475,6 +476,7 @@ def test_specimen_tension_cracks_perpendicular_to_the_load():
     assert abs(stress[-1]) < 0.05 * stress.max()  # separated: no load left
 
 
+@pytest.mark.slow  # 22-49 s, a full fracture run; the tension specimen stays (issue 15 item 3: the default run was 10 min 28 s alone at 82b5016)
 def test_specimen_compression_fails():
     scene, left, right, W, H = specimen()
     traj = pull(scene, left, right, W, -1.0, rate=8e-7, strain=2.4e-3)
@@ -514,6 +516,7 @@ def test_fully_broken_scene_moves_like_unbonded_particles():
     assert np.all(np.linalg.norm(a.velocities[-1], axis=1) > 0.1)  # drifting
 
 
+@pytest.mark.slow  # 14-31 s; benchmarks/extremes.py and the slow test_extremes cover it too (issue 15 item 3: the default run was 10 min 28 s alone at 82b5016)
 def test_everything_breaks_and_the_run_stays_finite():
     """Very weak ice pulled apart by random body forces fractures completely: nothing is NaN, every
     particle ends as its own fragment and moves on freely."""

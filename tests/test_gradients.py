@@ -80,6 +80,7 @@ def test_padding_gives_no_nan_in_values_or_gradients(setup):
     assert np.all(np.asarray(final.u)[pad] == 0) and np.all(np.asarray(final.vel)[pad] == 0)
 
 
+@pytest.mark.slow  # 20-44 s, its own checkpointed program; the central-difference test stays (issue 15 item 3: the default run was 10 min 28 s alone at 82b5016)
 def test_checkpointed_step_gives_the_same_gradient(setup):
     """``Config.checkpoint`` (jax.checkpoint on each step: reverse-mode memory grows with frames,
     not steps) must not change the gradient."""

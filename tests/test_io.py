@@ -97,6 +97,7 @@ def test_gridded_wind_is_interpolated_exactly_for_linear_fields(tmp_path):
     np.testing.assert_allclose(vel[:, 1], -2e-4 * np.asarray(xy[:, 1]), rtol=1e-12, atol=1e-15)
 
 
+@pytest.mark.slow  # 16-36 s, a gridded-wind compile (issue 15 item 3: the default run was 10 min 28 s alone at 82b5016)
 def test_uniform_gridded_wind_equals_constant_wind(small, tmp_path):
     scene, _ = small
     f = tmp_path / "w.nc"

@@ -31,6 +31,7 @@ def test_float32_axial_force_independent_of_position(x0):
     assert rel < 1e-6
 
 
+@pytest.mark.slow  # 30-66 s, two contact compiles in float32; test_float32_axial_force_independent_of_position stays (issue 15 item 3: the default run was 10 min 28 s alone at 82b5016)
 @pytest.mark.parametrize("x0", [0.0, 987654.321])
 def test_float32_touching_floes_far_from_the_origin(x0):
     """Two unbonded floes that share an edge exactly (as neighbours of a tessellation do once their

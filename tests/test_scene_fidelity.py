@@ -102,6 +102,7 @@ def test_greenland_edge_rules_against_otsu(greenland):
     assert res["threshold"]["n_fixed"] == res["match_area"]["n_fixed"] == 0       # no land, free border
 
 
+@pytest.mark.slow  # 15-44 s with its fixture (issue 15 item 3: the default run was 10 min 28 s alone at 82b5016)
 @needs_shared
 def test_greenland_floes_kept_apart(greenland):
     q, ice, raw, land = greenland

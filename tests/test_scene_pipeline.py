@@ -140,6 +140,7 @@ def test_synthetic_deterministic(synthetic_build):
     assert other.to_numpy().x_ref.shape != a.x_ref.shape or not np.array_equal(other.to_numpy().x_ref, a.x_ref)
 
 
+@pytest.mark.slow  # 12-27 s (issue 15 item 3: the default run was 10 min 28 s alone at 82b5016)
 def test_crop_scene_with_figure(tmp_path):
     fig = tmp_path / "fig2.png"
     scene, rep = build_scene_from_image(CROP, 200, landmask=CROP_LAND, pixel_size=250.0, seed=0, lloyd_steps=8,
@@ -285,6 +286,7 @@ def test_channel_geometry_matches_physics_md():
     assert np.allclose(f.wind.velocity, [0.0, -22.0]) and float(f.wind.ramp_time) == 24 * 3600
 
 
+@pytest.mark.slow  # 16-36 s; the image scene from the CLI stays (issue 15 item 3: the default run was 10 min 28 s alone at 82b5016)
 def test_small_channel_from_cli_loads_and_runs(tmp_path):
     out = tmp_path / "channel.nc"
     assert _cli(["--scene", "channel", "--scale", "0.1", "--particles", "220", "--lloyd-steps", "8",
