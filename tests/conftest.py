@@ -36,7 +36,27 @@ def _cache_dir() -> str:
 _CACHE = _cache_dir()
 jax.config.update("jax_compilation_cache_dir", _CACHE)
 os.environ["SEAICE_JAX_CACHE"] = _CACHE  # the CLI's own cache (cli.run.use_compile_cache): the same folder
-jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+# every program goes into the cache, the small ones too (the timestep estimate's products compile in
+# 0.5-1.5 s each, once per ``run`` call, with the scene's constants in the program)
+jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
 jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
 
 os.environ.setdefault("MPLBACKEND", "Agg")
+
+
+# The default run (``-m 'not slow'``, pyproject's addopts) compiles with XLA's backend (LLVM)
+# optimisation level 0.  Its scenes are small, so compiling is most of its CPU time: measured on the
+# 2-core CI machine alone (2026-12-20) the default run (391 tests) took 329 s wall / 600 s CPU at
+# XLA's default level and 244 s wall / 450 s CPU at level 0, with the same tests passing under both.  The HLO programs are
+# the same; level 0 only makes the machine code less optimised (and may leave a multiply-add unfused,
+# a last-bit difference: no test compares bits across two optimisation levels).  The slow set and any
+# other selection run at XLA's default level, as the benchmarks and users do; so does a run that sets
+# XLA_FLAGS itself, or SEAICE_JAX_TEST_XLA_OPT=default.
+_FAST_COMPILE = "--xla_backend_optimization_level=0"
+
+
+def pytest_configure(config):
+    if config.getoption("markexpr", "") != "not slow" or os.environ.get("SEAICE_JAX_TEST_XLA_OPT") == "default":
+        return
+    if "xla_backend_optimization_level" not in os.environ.get("XLA_FLAGS", ""):
+        os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " " + _FAST_COMPILE).strip()
