@@ -152,3 +152,66 @@ def test_scene_npz_round_trip_keeps_polygons_and_topology(tmp_path):
     intact = np.array([True, False, True])
     assert np.array_equal(damage(r, intact), [0, 1, 1])
     assert floe_labels(r, intact, include_fixed=False)[0] == 2
+
+
+# ------------------------------------------------------------------ the paper's statements (paper_checks.py)
+paper_checks = _load("paper_checks")
+SNAPSHOTS = NARES / "snapshots"
+
+
+def _state(scene, positions, bond_intact, t_h=48.0):
+    labels = snapshots.floe_stats(scene, bond_intact)["labels"]
+    return {"time_s": t_h * 3600.0, "positions": positions, "bond_intact": bond_intact, "floe_labels": labels,
+            "rho_h": 900.0, "c_min": 40e3, "c_max": 56e3}
+
+
+@pytest.fixture(scope="module")
+def nares_scene():
+    return snapshots.read_scene_npz(SNAPSHOTS / snapshots.SCENE_NPZ)
+
+
+def test_paper_checks_at_rest_and_intact(nares_scene):
+    """The scene at t = 0, every bond intact: the inlets and Kennedy Channel are landfast, no crack
+    separates the constriction from the basin, nothing has crossed the gate."""
+    sc = nares_scene
+    snap = _state(sc, np.asarray(sc.x_ref, np.float64), np.asarray(sc.bond_active, bool))
+    res = paper_checks.check_snapshot(sc, snap, {"frames": []}, snapshots.GATE)
+    inlets, kennedy, crack, exit_ = res["statements"]
+    assert inlets["holds"] and all(v["fraction_landfast"] == 1.0 for v in inlets["inlets"].values())
+    assert all(v["particles"] >= 10 for v in inlets["inlets"].values())  # every box holds an inlet's ice
+    assert kennedy["holds"] and kennedy["particles"] > 500
+    assert not crack["holds"] and crack["constriction_particles"] > 0
+    assert crack["constriction_particles_tied_to_basin"] == crack["constriction_particles"]
+    assert not exit_["holds"] and exit_["exported_mass_kg"] == 0.0 and exit_["exported_particles"] == 0
+
+
+def test_paper_checks_see_a_moved_inlet_and_a_cut(nares_scene):
+    """One inlet's ice moved 150 m: that inlet alone fails the landfast test.  Every bond broken: no floe
+    reaches from the constriction to the basin, so the crack test holds."""
+    sc = nares_scene
+    x = np.asarray(sc.x_ref, np.float64).copy()
+    name = "western inlet at y = 95 km"
+    box = paper_checks._free(sc) & paper_checks._box(x, paper_checks.INLETS[name])
+    x[box, 0] += 150.0
+    snap = _state(sc, x, np.zeros(len(sc.bond_active), bool))
+    inlets, kennedy, crack, _ = paper_checks.check_snapshot(sc, snap, {"frames": []}, snapshots.GATE)["statements"]
+    assert not inlets["holds"] and inlets["inlets"][name]["fraction_landfast"] == 0.0
+    assert all(v["fraction_landfast"] == 1.0 for k, v in inlets["inlets"].items() if k != name)
+    assert kennedy["holds"]
+    assert crack["holds"] and crack["constriction_particles_tied_to_basin"] == 0
+
+
+def test_paper_checks_on_the_committed_snapshots(tmp_path):
+    """The script on the committed snapshots: one run, every snapshot checked, the cohesion statement
+    not evaluated with one cohesion range, the JSON and the figure written where asked."""
+    out = tmp_path / "results.json"
+    paper_checks.main(["--out", str(out)])
+    import json
+
+    res = json.loads(out.read_text())
+    (run,) = res["runs"]
+    assert (run["c_min_kPa"], run["c_max_kPa"]) == (40.0, 56.0)
+    assert [c["time_h"] for c in run["checks"]] == pytest.approx([s["time_h"] for s in run["at"]])
+    assert res["cohesion"]["evaluated"] is False and res["cohesion"]["holds"] is None
+    assert run["latest"]["exported_mass_kg"]["24h"] > 0
+    assert (tmp_path / "nares_checks.png").stat().st_size > 10_000

@@ -90,6 +90,7 @@ DEFAULTS = [
     ("experiments/scenes/measure.py", [], {}),
     ("experiments/nares/snapshots.py", ["nares_run_part5.nc", "--hours", "24,36"], {}),
     ("experiments/nares/figures.py", [], {}),
+    ("experiments/nares/paper_checks.py", [], {}),
     ("experiments/specimen/specimen.py", [], {}),
     ("experiments/specimen/specimen.py", ["--quick"], {}),
     ("seaice-jax calibrate", ["calibration/geophysical.toml"], {}),
@@ -122,6 +123,7 @@ REGENERATE = [
     ("experiments/nares/snapshots.py", ["nares_run_part5.nc", "--hours", "24,36",
                                         "--out-dir", "experiments/nares/snapshots"], {}),
     ("experiments/nares/figures.py", ["--out", "experiments/nares/figures"], {}),
+    ("experiments/nares/paper_checks.py", ["--write-results"], {}),
 ]
 
 
