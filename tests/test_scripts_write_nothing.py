@@ -79,6 +79,8 @@ DEFAULTS = [
     ("benchmarks/bench_ensemble.py", [], {}),
     ("benchmarks/bench_grad_memory.py", [], {}),
     ("benchmarks/stability_broken.py", [], {}),
+    ("benchmarks/tradeoff.py", [], {}),
+    ("benchmarks/tradeoff.py", ["--replot"], {}),
     ("benchmarks/extremes.py", [], {"platform": "cpu"}),
     ("benchmarks/extremes.py", [], {"platform": "gpu"}),
     # analyze needs a run: the documented one, and the scene file whose old default
@@ -112,6 +114,7 @@ REGENERATE = [
     ("benchmarks/bench_ensemble.py", ["--write-results"], {}),
     ("benchmarks/bench_grad_memory.py", ["--write-results"], {}),
     ("benchmarks/stability_broken.py", ["--out", "benchmarks/results/stability_pack300.json"], {}),
+    ("benchmarks/tradeoff.py", ["--write-results"], {}),
     ("benchmarks/extremes.py", ["--write-results"], {"platform": "cpu"}),
     ("experiments/analyze.py", ["experiments/channel/channel_run.nc", "--preset", "channel",
                                 "--out", "experiments/channel/channel_results.png"], {}),
