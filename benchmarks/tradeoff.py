@@ -442,10 +442,14 @@ def assemble(hours: float, terms: dict | None) -> dict:
     import jax
 
     runs = {}
+    # a clean checkout has no cache: the committed record holds every run in full, so --replot redraws
+    # from it (a cached run of the same name replaces its entry)
+    committed = RESULTS / "tradeoff_channel.json"
+    saved = json.loads(committed.read_text()).get("runs", {}) if committed.is_file() else {}
     for n in SETTINGS:
         p = CACHE / f"{n}.json"
-        if p.exists():
-            r = json.loads(p.read_text())
+        if p.exists() or n in saved:
+            r = json.loads(p.read_text()) if p.exists() else dict(saved[n])
             if r.get("hours") == hours:
                 ser = np.array(r["outputs"]["broken_frac_series"])  # the fractions at AT_HOURS, from the series
                 for h in AT_HOURS:
@@ -467,6 +471,8 @@ def assemble(hours: float, terms: dict | None) -> dict:
         rec["comparison"] = compare(runs, rec["spread"])
     if terms is None and (OUT / "terms.json").exists():
         terms = json.loads((OUT / "terms.json").read_text())
+    if terms is None and committed.is_file():
+        terms = json.loads(committed.read_text()).get("terms")
     rec["terms"] = terms
     return rec
 
