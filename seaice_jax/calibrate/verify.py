@@ -28,7 +28,7 @@ def verify(specimen: Specimen, params: Params, load: str = "tension", *, strain_
            start_fraction: float = 0.7, end_fraction: float = 2.0, frame_strain: float | None = None,
            frames_per_segment: int = 100, contact: bool = False, relaxation_damping: float = 0.0,
            dt_fraction: float = 0.5, problem: Problem | None = None, stop_after_drop: float = 0.5,
-           from_rest: bool = False, beam_section: str | None = None,
+           from_rest: bool = False, beam_section: str | None = None, fracture_mode: str = "nonlocal",
            progress: Callable[[str], None] | None = None) -> dict:
     """The full, non-smooth run: the specimen with fracture on, loaded to failure at ``strain_rate``.
 
@@ -42,6 +42,10 @@ def verify(specimen: Specimen, params: Params, load: str = "tension", *, strain_
     ``frames_per_segment`` frames, one frame every ``frame_strain`` of strain (default
     predicted strain / 1000, so the sampled peak is within 0.1 % of the true one), and stops at the
     end of the segment in which the stress has dropped below ``stop_after_drop`` x its peak.  Timestep: ``dt_fraction`` x :func:`stable_timestep`.
+
+    ``fracture_mode``: ``"nonlocal"`` (the paper, the default) or ``"local"`` (each bond tested on its
+    own fibre stresses, ``fracture.update_bonds``); the prediction the run starts from is the
+    non-local one either way (a local run may break bonds before ``start_fraction``: start lower).
 
     Effective stress of every frame: the bond forces on the grips (the reactions, from the frame's
     bond mask, positions and velocities, so damping forces count) / (width x thickness), both grips
@@ -75,7 +79,7 @@ def verify(specimen: Specimen, params: Params, load: str = "tension", *, strain_
     lam1 = end_fraction * lam_pred
     forcing = Forcing(boundary_velocity=sign * strain_rate * u1 * fixed[:, None])
     cfg = specimen_config(specimen, forcing, fracture=True, contact=contact, relaxation_damping=relaxation_damping,
-                          beam_section=beam_section)
+                          beam_section=beam_section, fracture_mode=fracture_mode)
     if contact:
         cfg = contact_mod.sized_config(cfg, sc)
     t_e = time.perf_counter()
@@ -154,7 +158,7 @@ def verify(specimen: Specimen, params: Params, load: str = "tension", *, strain_
     n_lin = max(3, int(fb[0]) if len(fb) else kp)
     slope = float(np.polyfit(strains[:n_lin], stresses[:n_lin], 1)[0])
     return {
-        "load": load, "strain_rate": strain_rate, "start_fraction": start_fraction, "from_rest": from_rest,
+        "load": load, "fracture_mode": cfg.fracture_mode, "strain_rate": strain_rate, "start_fraction": start_fraction, "from_rest": from_rest,
         "contact": bool(cfg.contact),
         "relaxation_damping": relaxation_damping,
         "strain": strains, "stress": stresses, "broken_bonds": broken,
