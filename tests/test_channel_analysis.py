@@ -104,3 +104,23 @@ def test_summary_round_trip(tmp_path):
         figures.frame_index(fr, 2.0, "test")
     row = summarize.frame_row(s, 3600.0, fr["positions"][1].astype(np.float64), fr["velocity"][1], fr["bond_intact"][1])
     assert row["broken_bonds"] == 1 and row["floes"] == 3  # three free particles, the one bond broken
+
+
+def test_local_calibration_step_meets_the_coulomb_model():
+    """calibration/local_equal_strength.py: mu_of_q inverts eq. 8, and one step lands on the targets
+    when the peaks follow the Coulomb line (T = a s / r, C = b s r, r = sqrt(q(mu)))."""
+    spec = importlib.util.spec_from_file_location("cal_local_eq", CHANNEL.parents[1] / "calibration" / "local_equal_strength.py")
+    m = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(m)
+    for mu in (0.0, 0.3, 0.7, 1.5):
+        assert m.mu_of_q(m.coulomb_q(mu)) == pytest.approx(mu, abs=1e-12)
+    assert m.coulomb_q(0.7) == pytest.approx((np.sqrt(1.49) + 0.7) ** 2, rel=1e-14)
+    a, b = 3.3e3, 2.1e4  # any material constants
+
+    def peaks(s, mu):
+        r = np.sqrt(m.coulomb_q(mu))
+        return a * s / r, b * s * r
+
+    t_target, c_target = peaks(3.0, 0.9)
+    s1, mu1 = m.next_step(1.0, 0.7, *peaks(1.0, 0.7), t_target, c_target)
+    assert (s1, mu1) == (pytest.approx(3.0, rel=1e-12), pytest.approx(0.9, rel=1e-12))
