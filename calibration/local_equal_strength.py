@@ -10,12 +10,18 @@ local variant calibrated to the same uniaxial strengths").
 2. The non-local model (the paper's; Table 1): the full fracture run (``calibrate.verify``) in
    tension and in compression gives the peak strengths ``T_nl`` and ``C_nl``.
 3. The local model (each bond tested on its own fibre stresses): a strength scale ``s`` multiplies
-   the envelope (``c_min``, ``c_max``, ``sigma_Nt``, ``sigma_Nc``) and the friction ``mu`` sets its
-   slope, i.e. the ratio of compressive to tensile strength ``q(mu) = (sqrt(mu^2 + 1) + mu)^2``
-   (eq. 8).  Both are fitted so that the local peaks equal ``T_nl`` and ``C_nl``: the Coulomb line gives
+   the envelope (``c_min``, ``c_max``, ``sigma_Nt``, ``sigma_Nc``).  ``--fit tension`` (default): ``s``
+   is fitted so that the local tensile peak equals ``T_nl`` (fixed-point steps ``s <- s T_nl / T_loc``),
+   with Table 1's ``mu``, and the compressive peak at that ``s`` is measured against ``C_nl``.
+   ``--fit both``: the friction ``mu`` sets the envelope's slope, i.e. the ratio of compressive to
+   tensile strength ``q(mu) = (sqrt(mu^2 + 1) + mu)^2`` (eq. 8), and ``s`` and ``mu`` are fitted so
+   that the local peaks equal ``T_nl`` and ``C_nl``: the Coulomb line gives
    ``T = 2 c / r`` and ``C = 2 c r`` with ``r = sqrt(q)``, so each step models the measured peaks as
    ``T = a s / r``, ``C = b s r`` and solves for the next ``(s, r)``, until both peaks are within
-   ``--tolerance`` (each step is one tension and one compression run).
+   ``--tolerance`` (each step is one tension and one compression run).  Measured 2026-12-23 (1,140
+   particles): it does not converge -- raising ``mu`` from 0.83 to 0.98 (``s`` 3.41 -> 3.85, the
+   tensile peak held at 30.6-31.1 kPa) moved the local compressive peak by 1.4 % (77.4 -> 78.5 kPa;
+   the target 97.2), so the local rule's compressive strength is not set by its Coulomb slope.
 
 The result (``--out``, default ``out/calibration/local_equal_strength.json``) holds every run's
 peak, strain at peak, broken bonds, wall time, and the fitted Params for the local model as a
@@ -41,6 +47,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--channel-particles", type=int, default=500,
                     help="cells of the channel run to compare with (sets the specimen's cell area; default 500)")
+    ap.add_argument("--fit", choices=("tension", "both"), default="tension",
+                    help="tension: fit s to the tensile peak (mu = Table 1's), then measure compression; both: fit "
+                         "s and mu to both peaks (does not converge with Table 1's beams, see the docstring)")
     ap.add_argument("--tolerance", type=float, default=0.02, help="relative tolerance on the tensile peak (0.02)")
     ap.add_argument("--max-steps", type=int, default=5, help="fixed-point steps on s at most (5)")
     ap.add_argument("--strain-rate", type=float, default=1e-8, help="grip strain rate [1/s] (1e-8, as calibrate)")
@@ -124,14 +133,23 @@ def main(argv=None) -> int:
     c_nl = run("nonlocal", "compression", base)
     s, mu = 1.0, float(base.mu)
     history = []
+    both = args.fit == "both"
     for it in range(args.max_steps + 1):
         p = local_params(base, s, mu)
-        t_loc, c_loc = run("local", "tension", p), run("local", "compression", p)
+        t_loc = run("local", "tension", p)
+        c_loc = run("local", "compression", p) if both else None
         history.append({"strength_scale": s, "mu": mu, "tension_Pa": t_loc, "compression_Pa": c_loc})
-        converged = abs(t_loc / t_nl - 1.0) <= args.tolerance and abs(c_loc / c_nl - 1.0) <= args.tolerance
+        converged = abs(t_loc / t_nl - 1.0) <= args.tolerance and (
+            not both or abs(c_loc / c_nl - 1.0) <= args.tolerance)
         if converged or it == args.max_steps:
             break
-        s, mu = next_step(s, mu, t_loc, c_loc, t_nl, c_nl)
+        if both:
+            s, mu = next_step(s, mu, t_loc, c_loc, t_nl, c_nl)
+        else:  # the peaks scale with the envelope: T(s) close to s T(1)
+            s *= t_nl / t_loc
+    if not both:
+        c_loc = run("local", "compression", local_params(base, s, mu))
+        history[-1]["compression_Pa"] = c_loc
     fitted = local_params(base, s, mu)
     res = {
         "what": "local fracture's envelope scaled by s (c_min, c_max, sigma_Nt, sigma_Nc) and its friction mu "
