@@ -19,8 +19,8 @@ local variant calibrated to the same uniaxial strengths").
    ``T = 2 c / r`` and ``C = 2 c r`` with ``r = sqrt(q)``, so each step models the measured peaks as
    ``T = a s / r``, ``C = b s r`` and solves for the next ``(s, r)``, until both peaks are within
    ``--tolerance`` (each step is one tension and one compression run).  Measured 2026-12-23 (1,140
-   particles): it does not converge -- raising ``mu`` from 0.83 to 0.98 (``s`` 3.41 -> 3.85, the
-   tensile peak held at 30.6-31.1 kPa) moved the local compressive peak by 1.4 % (77.4 -> 78.5 kPa;
+   particles): it does not converge -- raising ``mu`` from 0.83 to 1.30 (``s`` 3.41 -> 4.77, the
+   tensile peak held at 30.6-31.1 kPa) moved the local compressive peak by 1.3 % (77.4 -> 78.4 kPa;
    the target 97.2), so the local rule's compressive strength is not set by its Coulomb slope.
 
 The result (``--out``, default ``out/calibration/local_equal_strength.json``) holds every run's
