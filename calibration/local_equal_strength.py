@@ -32,6 +32,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import sys
 import time
 from pathlib import Path
 
@@ -155,7 +156,7 @@ def main(argv=None) -> int:
         "what": "local fracture's envelope scaled by s (c_min, c_max, sigma_Nt, sigma_Nc) and its friction mu "
                 "fitted so that its uniaxial tensile and compressive peaks equal the non-local model's (Table 1) "
                 "on the same specimen",
-        "command": "python calibration/local_equal_strength.py " + " ".join(argv or []),
+        "command": "python calibration/local_equal_strength.py " + " ".join(sys.argv[1:] if argv is None else argv),
         "specimen": {k: v for k, v in spec.info.items() if isinstance(v, (int, float, str))},
         "channel_particles": args.channel_particles,
         "nonlocal": {"tension_peak_Pa": t_nl, "compression_peak_Pa": c_nl, "ratio_C_over_T": c_nl / t_nl},

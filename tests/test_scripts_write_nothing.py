@@ -132,6 +132,7 @@ REGENERATE = [
                                         "--out-dir", "experiments/nares/snapshots"], {}),
     ("experiments/nares/figures.py", ["--out", "experiments/nares/figures"], {}),
     ("experiments/nares/paper_checks.py", ["--write-results"], {}),
+    ("calibration/local_equal_strength.py", ["--out", "calibration/local_equal_strength.json"], {}),
 ]
 
 
