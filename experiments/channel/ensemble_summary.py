@@ -7,8 +7,8 @@ netCDF output (``seaice-jax ensemble experiments/channel/ensemble.toml ...``):
 Per member (cohesion range, cohesion draw) and frame: the broken bonds, floes, and the area of the ice
 that started north of the channel's exit (y > 80 km) and is now south of it
 (``summarize.arch_crossing_km2``).  The bottom arch is said to **fail** at the first frame where that
-area exceeds ``--threshold`` particles' worth of ice (default 3 of the scene's mean ice particle):
-an arch that sheds a single particle has not failed.  Also per member: the first broken bond, the
+area exceeds ``--threshold`` km^2 (default 160 km^2, a tenth of the straight channel's 40 km x 40 km
+of ice, whatever the resolution): an arch that sheds a few particles has not failed.  Also per member: the first broken bond, the
 broken fraction at 24 h and at the end, the floes at the end.  The JSON is the compact committed
 summary; the figure redraws from it (``--replot``) without the netCDF file.
 """
@@ -31,8 +31,9 @@ import summarize  # noqa: E402  (frame_row, arch_crossing_km2)
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("run", nargs="?", help="the ensemble's netCDF output (omit with --replot)")
-    ap.add_argument("--threshold", type=float, default=3.0,
-                    help="arch failure: ice crossed south of the exit above this many mean particles (3)")
+    ap.add_argument("--threshold", type=float, default=160.0,
+                    help="arch failure: ice crossed south of the exit above this area [km^2] (160: a tenth of "
+                         "the straight channel)")
     ap.add_argument("--run-summary", default=None, help="the ensemble's --summary-json (wall time, steps)")
     ap.add_argument("--out", default=None, help="summary JSON (default out/channel/ensemble_summary.json)")
     ap.add_argument("--figure", default=None, help="also draw the crossing area against time (PNG)")
@@ -63,7 +64,7 @@ def summarize_members(path, threshold: float) -> dict:
                 for k, t in enumerate(tr.times)]
         real = int(np.asarray(sc.bond_active).sum())
         crossed = np.array([r["area_through_exit_km2"] for r in rows])
-        fail = np.flatnonzero(crossed > threshold * mean_area_km2)
+        fail = np.flatnonzero(crossed > threshold)
         broke = [r["time_h"] for r in rows if r["broken_bonds"] > 0]
         at24 = [r for r in rows if abs(r["time_h"] - 24.0) < 1e-6]
         p = tr.params
@@ -78,7 +79,7 @@ def summarize_members(path, threshold: float) -> dict:
             "frames": [{k: r[k] for k in ("time_h", "broken_bonds", "floes", "area_through_exit_km2",
                                           "mean_speed_m_s")} for r in rows],
         })
-    return {"run_file": Path(path).name, "history": history, "threshold_particles": threshold,
+    return {"run_file": Path(path).name, "history": history, "threshold_km2": threshold,
             "mean_ice_particle_km2": mean_area_km2, "particles": int(np.asarray(sc.active).sum()),
             "bonds": real, "members": members}
 
@@ -106,7 +107,7 @@ def figure(summary: dict, path) -> None:
                      ls=styles[seed % 4], label=lab)
         axes[1].plot(t, [f["broken_bonds"] / summary["bonds"] for f in m["frames"]], color=colours[r],
                      ls=styles[seed % 4], label=lab)
-    thr = summary["threshold_particles"] * summary["mean_ice_particle_km2"]
+    thr = summary["threshold_km2"]
     axes[0].axhline(thr, color="0.5", lw=0.8, ls=":")
     axes[0].annotate("arch-failure threshold", (0.01, thr), xycoords=("axes fraction", "data"), fontsize=7,
                      va="bottom", color="0.4")
