@@ -95,6 +95,7 @@ DEFAULTS = [
     ("experiments/nares/paper_checks.py", [], {}),
     ("experiments/channel/summarize.py", ["channel_run.nc"], {}),
     ("experiments/channel/figures.py", [], {}),
+    ("experiments/channel/figures.py", ["--compare", "channel_ensemble_m2,channel_local_m0"], {}),
     ("experiments/channel/ensemble_summary.py", ["channel_ensemble.nc"], {}),
     ("experiments/channel/ensemble_summary.py", ["channel_ensemble.nc", "--figure", "out/x.png"], {}),
     ("calibration/local_equal_strength.py", [], {}),
@@ -133,6 +134,14 @@ REGENERATE = [
     ("experiments/nares/figures.py", ["--out", "experiments/nares/figures"], {}),
     ("experiments/nares/paper_checks.py", ["--write-results"], {}),
     ("calibration/local_equal_strength.py", ["--out", "calibration/local_equal_strength.json"], {}),
+    ("experiments/channel/summarize.py", ["channel_run.nc", "--out-dir", "experiments/channel/summary"], {}),
+    ("experiments/channel/summarize.py", ["channel_local.nc", "--member", "1", "--out-dir",
+                                          "experiments/channel/summary"], {}),
+    ("experiments/channel/figures.py", ["--out", "experiments/channel/figures"], {}),
+    ("experiments/channel/figures.py", ["--compare", "channel_ensemble_m2,channel_local_m0", "--out",
+                                        "experiments/channel/figures"], {}),
+    ("experiments/channel/ensemble_summary.py", ["channel_ensemble.nc", "--out", "experiments/channel/ensemble_summary.json",
+                                                 "--figure", "experiments/channel/ensemble_arch.png"], {}),
 ]
 
 

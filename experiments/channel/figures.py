@@ -12,7 +12,9 @@
 * ``channel_fig5_stress.png``: sigma_1 and sigma_2 maps before and after break-up (``--stress-hours``,
   two times) and (c) every free particle's principal stresses at every summarised frame against the
   Mohr-Coulomb envelope of ``seaice_jax.fracture.mohr_coulomb_margin`` (eqs. 5-9) for c_min and c_max,
-  drawn as the zero contour of the implemented margin (so the line is the code's, not a re-derivation).
+  drawn as the zero contour of the implemented margin (so the line is the code's, not a re-derivation);
+* with ``--compare NAME,NAME,...`` only ``channel_local_vs_nonlocal.png``: the damage at the last frame
+  of each named summary side by side.
 
 Hours that are not frames of the summary are an error naming the frames there are.
 """
@@ -30,6 +32,7 @@ ROOT = HERE.parents[1]
 DEFAULT_SUMMARY = HERE / "summary"
 DEFAULT_OUT = ROOT / "out" / "channel" / "figures"  # git-ignored (/out/)
 FIGURES = ("channel_fig3_profiles.png", "channel_fig4_damage.png", "channel_fig5_stress.png")
+COMPARE_FIGURE = "channel_local_vs_nonlocal.png"
 AXIS_X_M = 70e3  # the channel's central axis (docs/model.md 8.1: the box is 0 <= x <= 140 km)
 DOMAIN_Y_M = (0.0, 240e3)
 TIME_TOL_S = 1e-3
@@ -53,6 +56,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--profile-hours", type=_hours, default=_hours("12,18,24,36"))
     ap.add_argument("--damage-hours", type=_hours, default=_hours("16,19,24,36"))
     ap.add_argument("--stress-hours", type=_hours, default=_hours("14,24"))
+    ap.add_argument("--compare", default=None,
+                    help="comma-separated summary names: only draw their damage at the last frame side by side "
+                         f"({COMPARE_FIGURE})")
     ap.add_argument("--band", type=float, default=4.0, help="width of the central-axis band [km] (default 4)")
     ap.add_argument("--bin", type=float, default=4.0, help="bin length along the axis [km] (default 4)")
     return ap
@@ -60,7 +66,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def output_paths(args) -> list[Path]:
     d = Path(args.out) if args.out is not None else DEFAULT_OUT
-    return [d / f for f in FIGURES]
+    return [d / COMPARE_FIGURE] if args.compare else [d / f for f in FIGURES]
 
 
 # ----------------------------------------------------------------------------------- loading
@@ -243,8 +249,49 @@ def fig5_stress(scene, frames, meta, path, hours):
     plt.close(fig)
 
 
+def compare_damage(summary_dir, names, path) -> None:
+    """Beam damage at the last frame of each named summary, side by side (e.g. non-local against local
+    fracture on the same scene and cohesion draws)."""
+    import matplotlib.pyplot as plt
+    from matplotlib.colors import BoundaryNorm
+    from seaice_jax.diagnostics import damage, floe_labels
+    from seaice_jax.plots import particles
+
+    runs = [load(summary_dir, n) for n in names]
+    dmg = [damage(sc, fr["bond_intact"][-1]) for sc, fr, _ in runs]
+    top = max(1, max(int(d[sc.active & ~sc.fixed].max()) for d, (sc, _, _) in zip(dmg, runs)))
+    cmap = plt.get_cmap("magma_r", top + 1)
+    norm = BoundaryNorm(np.arange(-0.5, top + 1.0), cmap.N)
+    fig, axes = plt.subplots(1, len(runs), figsize=(3.2 * len(runs) + 1.0, 6.0), squeeze=False, layout="constrained")
+    for ax, (sc, fr, meta), d in zip(axes[0], runs, dmg):
+        pc = particles(ax, sc, fr["positions"][-1], fr["theta"][-1], d, cmap=cmap, edgecolor="none")
+        pc.set_norm(norm)
+        ax.set_xlim(0, 140)
+        ax.set_ylim(-20, 240)
+        real = int(sc.bond_active.sum())
+        broken = int((sc.bond_active & ~fr["bond_intact"][-1]).sum())
+        n_floes = floe_labels(sc, fr["bond_intact"][-1], include_fixed=False)[0]
+        p = meta["params"]
+        seed = meta.get("run_summary", {}).get("varied", {}).get("cohesion_seed")
+        draw = f", draw {int(seed[meta['member']])}" if seed and meta.get("member") is not None else ""
+        ax.set_title(f"{meta.get('fracture_mode')}, c = {p['c_min'] / 1e3:.4g}-{p['c_max'] / 1e3:.4g} kPa{draw}\n"
+                     f"t = {fr['time_s'][-1] / 3600:g} h: {100 * broken / real:.1f} % broken, {n_floes} floes", fontsize=8)
+    cb = fig.colorbar(pc, ax=axes[0].tolist(), shrink=0.8, ticks=np.arange(top + 1))
+    cb.set_label("beam damage (broken bonds of the particle)")
+    fig.suptitle("Channel: non-local against local fracture at equal uniaxial tensile strength", fontsize=10)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
+    if args.compare:
+        out = Path(args.out) if args.out is not None else DEFAULT_OUT
+        out.mkdir(parents=True, exist_ok=True)
+        path = out / COMPARE_FIGURE
+        compare_damage(args.summary_dir, [n for n in args.compare.split(",") if n], path)
+        print(f"wrote {path}")
+        return 0
     if len(args.damage_hours) != 4:
         raise SystemExit(f"figures: --damage-hours needs four times (the paper's Fig 4), got {args.damage_hours}")
     if not (args.band > 0 and args.bin > 0):

@@ -48,7 +48,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("run", help="the run's netCDF output")
     ap.add_argument("--every", type=float, default=3600.0, help="keep frames at multiples of this [s] (default 3600)")
-    ap.add_argument("--name", default=None, help="file name stem (default: the run file's stem)")
+    ap.add_argument("--name", default=None, help="file name stem (default: the run file's stem, _mM for a member)")
+    ap.add_argument("--member", type=int, default=None, help="the member to summarise, for an ensemble's output")
     ap.add_argument("--run-summary", default=None, help="the run's --summary-json (wall time, steps, rate)")
     ap.add_argument("--out-dir", default=None,
                     help="folder to write into (default out/channel/summary, git-ignored; the committed "
@@ -57,7 +58,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _name(args) -> str:
-    return args.name or Path(args.run).name.split(".")[0]
+    stem = Path(args.run).name.split(".")[0] + ("" if args.member is None else f"_m{args.member}")
+    return args.name or stem
 
 
 def output_paths(args) -> list[Path]:
@@ -101,7 +103,7 @@ def main(argv=None) -> int:
     from seaice_jax.io import read_trajectory
 
     snaps = _nares_snapshots()
-    tr = read_trajectory(args.run)
+    tr = read_trajectory(args.run, member=args.member)
     sc = tr.scene.to_numpy()
     keep = [k for k, t in enumerate(tr.times)
             if abs(t / args.every - round(t / args.every)) * args.every <= TIME_TOL_S]
@@ -119,9 +121,9 @@ def main(argv=None) -> int:
         bond_intact_packed=np.stack([np.packbits(tr.bond_intact[k]) for k in keep]),
         n_bonds=np.int64(tr.bond_intact.shape[1]), fingerprint=np.array(snaps.scene_fingerprint(sc)))
     attrs = tr.stats.get("attributes", {})
-    meta = {"run_file": Path(args.run).name, "history": str(attrs.get("history", "")),
+    meta = {"run_file": Path(args.run).name, "member": args.member, "history": str(attrs.get("history", "")),
             "source": str(attrs.get("source", "")), "params": {k: float(v) for k, v in tr.params.items()},
-            "particles": int(np.asarray(sc.active).sum()), "free_particles": int((np.asarray(sc.active) & ~np.asarray(sc.fixed)).sum()),
+            "fracture_mode": tr.config.get("fracture_mode"), "particles": int(np.asarray(sc.active).sum()), "free_particles": int((np.asarray(sc.active) & ~np.asarray(sc.fixed)).sum()),
             "bonds": int(np.asarray(sc.bond_active).sum()), "frames_kept_every_s": args.every,
             "scene_fingerprint": snaps.scene_fingerprint(sc)}
     if args.run_summary:
