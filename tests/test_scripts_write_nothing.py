@@ -93,6 +93,7 @@ DEFAULTS = [
     ("experiments/nares/snapshots.py", ["nares_run_part5.nc", "--hours", "24,36"], {}),
     ("experiments/nares/figures.py", [], {}),
     ("experiments/nares/paper_checks.py", [], {}),
+    ("experiments/nares/restore_run_scene.py", [], {}),
     ("experiments/channel/summarize.py", ["channel_run.nc"], {}),
     ("experiments/channel/figures.py", [], {}),
     ("experiments/channel/figures.py", ["--compare", "channel_ensemble_m2,channel_local_m0"], {}),

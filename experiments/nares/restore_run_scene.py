@@ -54,14 +54,22 @@ def build_with(commit: str, out: Path) -> None:
             subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", str(wt)], check=False)
 
 
-def main(argv=None) -> int:
+def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--builder-commit", default="6a4e7c2", help="commit whose scene builder made the run's scene")
     p.add_argument("--reference", default=str(HERE / "snapshots" / "nares_scene.npz"),
                    help="the run's scene, compactly (snapshots.py)")
-    p.add_argument("--out", default=str(HERE / "nares.nc"))
+    p.add_argument("--out", default=str(HERE / "nares.nc"), help="the scene file to write (git-ignored)")
     p.add_argument("--overwrite", action="store_true")
-    a = p.parse_args(argv)
+    return p
+
+
+def output_paths(args) -> list[Path]:
+    return [Path(args.out)]
+
+
+def main(argv=None) -> int:
+    a = build_parser().parse_args(argv)
     out = Path(a.out)
     if out.exists() and not a.overwrite:
         raise SystemExit(f"restore_run_scene: --out {str(out)!r} exists (give --overwrite to replace it)")
