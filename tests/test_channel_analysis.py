@@ -4,25 +4,19 @@ closed-form strengths, and a compact summary written and read back.  Toy scenes 
 
 from __future__ import annotations
 
-import importlib.util
 import sys
 from pathlib import Path
 from types import SimpleNamespace
 
 import numpy as np
 import pytest
+from _paths import load_script
 
 CHANNEL = Path(__file__).resolve().parents[1] / "experiments" / "channel"
 
 
 def _load(name):
-    key = f"channel_{name}"
-    if key not in sys.modules:
-        spec = importlib.util.spec_from_file_location(key, CHANNEL / f"{name}.py")
-        mod = importlib.util.module_from_spec(spec)
-        sys.modules[key] = mod
-        spec.loader.exec_module(mod)
-    return sys.modules[key]
+    return load_script(f"experiments/channel/{name}.py", f"channel_{name}")
 
 
 summarize = _load("summarize")
@@ -109,9 +103,7 @@ def test_summary_round_trip(tmp_path):
 def test_local_calibration_step_meets_the_coulomb_model():
     """calibration/local_equal_strength.py: mu_of_q inverts eq. 8, and one step lands on the targets
     when the peaks follow the Coulomb line (T = a s / r, C = b s r, r = sqrt(q(mu)))."""
-    spec = importlib.util.spec_from_file_location("cal_local_eq", CHANNEL.parents[1] / "calibration" / "local_equal_strength.py")
-    m = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(m)
+    m = load_script("calibration/local_equal_strength.py", "cal_local_eq")
     for mu in (0.0, 0.3, 0.7, 1.5):
         assert m.mu_of_q(m.coulomb_q(mu)) == pytest.approx(mu, abs=1e-12)
     assert m.coulomb_q(0.7) == pytest.approx((np.sqrt(1.49) + 0.7) ** 2, rel=1e-14)

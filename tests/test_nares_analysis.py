@@ -4,25 +4,18 @@ shared data needed: synthetic samples and toy scenes only."""
 
 from __future__ import annotations
 
-import importlib.util
-import sys
 from pathlib import Path
 from types import SimpleNamespace
 
 import numpy as np
 import pytest
+from _paths import load_script
 
 NARES = Path(__file__).resolve().parents[1] / "experiments" / "nares"
 
 
 def _load(name):
-    key = f"nares_{name}"
-    if key not in sys.modules:
-        spec = importlib.util.spec_from_file_location(key, NARES / f"{name}.py")
-        mod = importlib.util.module_from_spec(spec)
-        sys.modules[key] = mod
-        spec.loader.exec_module(mod)
-    return sys.modules[key]
+    return load_script(f"experiments/nares/{name}.py", f"nares_{name}")
 
 
 snapshots = _load("snapshots")
