@@ -208,3 +208,71 @@ def test_paper_checks_on_the_committed_snapshots(tmp_path):
     assert res["cohesion"]["evaluated"] is False and res["cohesion"]["holds"] is None
     assert run["latest"]["exported_mass_kg"]["24h"] > 0
     assert (tmp_path / "nares_checks.png").stat().st_size > 10_000
+
+
+# ------------------------------------------------------------------ across cohesion ranges (issue 12)
+def _run_at(c_min, rows):
+    """A run record as paper_checks.evaluate makes it: snapshot summaries at the given hours."""
+    return {"c_min_kPa": c_min, "c_max_kPa": c_min + 16.0,
+            "at": [{"time_h": h, "single_particle_floes": n} for h, n, _ in rows]}
+
+
+def _table(rows):
+    return {"frames": [{"time_h": h, "exported_mass_kg": m} for h, _, m in rows]}
+
+
+def test_cohesion_comparison_uses_the_latest_shared_time():
+    """Ranges standing at different hours are compared at the latest hour all have (24 h here, not
+    the 40 kPa run's 72 h, where it would compare against nothing); more crushed ice and more export
+    at lower cohesion holds, and one reversal of either makes it fail."""
+    weak = [(24.0, 300, 5e11)]
+    mid = [(24.0, 200, 3e11), (72.0, 900, 9e12)]
+    strong = [(24.0, 100, 1e11)]
+    runs = [_run_at(48, strong), _run_at(32, weak), _run_at(40, mid)]
+    tables = [_table(strong), _table(weak), _table(mid)]
+    res = paper_checks.cohesion_comparison(runs, tables)
+    assert res["evaluated"] and res["time_h"] == 24.0 and res["holds"] is True
+    assert res["c_kPa"] == [[32, 48], [40, 56], [48, 64]]
+    assert res["single_particle_floes"] == [300, 200, 100] and res["exported_mass_kg"] == [5e11, 3e11, 1e11]
+    # the strong run exports more than the middle one: no longer holds, and says which part failed
+    tables[0] = _table([(24.0, 100, 4e11)])
+    res = paper_checks.cohesion_comparison(runs, tables)
+    assert res["holds"] is False and res["more_small_floes"] is True and res["more_export"] is False
+    # no shared snapshot time: not evaluated
+    runs[0] = _run_at(48, [(36.0, 100, 1e11)])
+    res = paper_checks.cohesion_comparison(runs, tables)
+    assert res["evaluated"] is False and res["holds"] is None
+
+
+def test_range_figures_from_two_ranges(tmp_path):
+    """figures.py --compare: a second 'range' made from the committed 24 h snapshot with its cohesion
+    relabelled and half of its intact bonds broken at random; the ranges sort by c_min, share 24 h only, and
+    the crushed-ice count printed for the weaker range is the one its labels give."""
+    import json
+    import shutil
+
+    other = tmp_path / "snapshots_c32-48"
+    other.mkdir()
+    shutil.copy(SNAPSHOTS / snapshots.SCENE_NPZ, other / snapshots.SCENE_NPZ)
+    sc = snapshots.read_scene_npz(SNAPSHOTS / snapshots.SCENE_NPZ)
+    s24 = snapshots.read_snapshot(SNAPSHOTS / "nares_24h.npz")
+    rng = np.random.default_rng(0)
+    b = s24["bond_intact"] & ~(rng.random(s24["bond_intact"].size) < 0.5)
+    st = snapshots.floe_stats(sc, b)
+    snapshots.write_snapshot(other / "nares_24h.npz", time_s=s24["time_s"], positions=s24["positions"],
+                             theta=s24["theta"], bond_intact=b, labels=st["labels"], fingerprint=sc.fingerprint,
+                             c_min=32e3, c_max=48e3, rho_h=s24["rho_h"])
+    table = json.loads((SNAPSHOTS / snapshots.FRAMES_JSON).read_text())
+    table["frames"] = [r for r in table["frames"] if r["time_h"] <= 24.0]
+    (other / snapshots.FRAMES_JSON).write_text(json.dumps(table))
+    runs = figures.load_ranges([SNAPSHOTS, other])
+    assert [r[1][-1]["c_min"] for r in runs] == [32e3, 40e3]
+    assert figures.common_time(runs) == pytest.approx(24 * 3600.0)
+    out = tmp_path / "figs"
+    figures.main(["--compare", str(other), "--out", str(out)])
+    for name in figures.RANGE_FIGURES:
+        assert (out / name).stat().st_size > 10_000, name
+    _, fits = figures.fig7d_ranges(runs, out / "again.png")
+    (snap_weak, fit_weak), (_, fit_mid) = fits
+    assert fit_weak["areas_single"].size == st["single_particle_floes"]
+    assert fit_weak["areas_single"].size > fit_mid["areas_single"].size  # more bonds broken, more singles

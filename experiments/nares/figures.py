@@ -203,7 +203,8 @@ def floe_colours(labels, areas, seed: int = 3):
     return col
 
 
-def fig7a_floes(scene, snap, path):
+def _floe_map(ax, scene, snap, title_prefix=""):
+    """One snapshot's floes on ``ax`` (one colour each; single particles grey; the largest white)."""
     import matplotlib.pyplot as plt
     from matplotlib.collections import PolyCollection
     from matplotlib.patches import Patch
@@ -213,7 +214,6 @@ def fig7a_floes(scene, snap, path):
     areas = floe_areas(scene, snap["bond_intact"], include_fixed=False)
     counts = np.bincount(lab[lab >= 0], minlength=len(areas))
     col = floe_colours(lab, areas)
-    fig, ax = plt.subplots(figsize=(7.4, 7.6), layout="constrained")
     _land(ax)
     act, polys = _polys(scene, snap)
     fixed = scene.fixed[act]
@@ -223,16 +223,23 @@ def fig7a_floes(scene, snap, path):
     ax.add_collection(PolyCollection([p for p, f in zip(polys, fixed) if not f], facecolors=col[lab[ice]],
                                      edgecolors="k", linewidths=0.05, zorder=3))
     _gate(ax)
-    _frame_axes(ax, scene, [snap])
     big = int(np.argmax(areas))
     handles = [Patch(facecolor=BIGGEST, edgecolor="0.3", lw=0.6, label=f"largest floe ({areas[big] / 1e6:,.0f} km$^2$, {counts[big]:,} particles)"),
                Patch(color=SINGLE, label=f"single particles (crushed ice): {int(np.sum(counts == 1))}"),
                Patch(color=FIXED, label="coast (fixed) particles"),
                plt.Line2D([], [], color="tab:red", ls="--", label="export gate")]
     ax.legend(handles=handles, loc="upper left", fontsize=8, framealpha=0.9)
-    ax.set_title(f"Nares Strait (Kane Basin), {cohesion(snap)}, t = {hours(snap['time_s'])}:\n"
+    ax.set_title(f"{title_prefix}{cohesion(snap)}, t = {hours(snap['time_s'])}:\n"
                  f"{len(areas)} floes ({int(np.sum(counts > 1))} of several particles, one colour each)",
                  fontsize=10)
+
+
+def fig7a_floes(scene, snap, path):
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7.4, 7.6), layout="constrained")
+    _floe_map(ax, scene, snap, "Nares Strait (Kane Basin), ")
+    _frame_axes(ax, scene, [snap])
     fig.savefig(path, dpi=110)
     plt.close(fig)
 
@@ -334,6 +341,125 @@ def fig7e_export(table, snaps, path, run_hours: float = 72.0):
     plt.close(fig)
 
 
+# ------------------------------------------------------------------- the cohesion ranges (Fig 7)
+RANGE_FIGURES = ("nares_fig7abc_floes.png", "nares_fig7d_ranges.png", "nares_fig7e_ranges.png")
+RANGE_COLOURS = ("tab:orange", "tab:blue", "tab:green", "tab:purple", "tab:brown")
+
+
+def load_ranges(dirs):
+    """``[(scene, snaps, table)]`` per snapshots folder, sorted by ``c_min``; every folder must hold
+    the same scene (fingerprint), since the ranges are compared particle for particle."""
+    runs = [load(d) for d in dirs]
+    fp = {r[0].fingerprint for r in runs}
+    if len(fp) != 1:
+        raise SystemExit(f"figures: the folders {list(map(str, dirs))} hold different scenes ({sorted(fp)})")
+    return sorted(runs, key=lambda r: r[1][-1]["c_min"])
+
+
+def common_time(runs) -> float:
+    """The latest snapshot time [s] that every range has."""
+    times = [{round(s["time_s"], 3) for s in snaps} for _, snaps, _ in runs]
+    shared = set.intersection(*times)
+    if not shared:
+        raise SystemExit("figures: the cohesion ranges share no snapshot time")
+    return max(shared)
+
+
+def _at(snaps, t):
+    return next(s for s in snaps if abs(s["time_s"] - t) < 1e-3)
+
+
+def fig7abc_floes(runs, path):
+    """Fig 7a-c: the floes of each cohesion range at the latest snapshot time they share."""
+    import matplotlib.pyplot as plt
+
+    t = common_time(runs)
+    n = len(runs)
+    fig, axes = plt.subplots(1, n, figsize=(6.2 * n, 7.0), squeeze=False, layout="constrained")
+    snaps_t = [_at(snaps, t) for _, snaps, _ in runs]
+    for k, (ax, (scene, _, _), snap) in enumerate(zip(axes[0], runs, snaps_t)):
+        _floe_map(ax, scene, snap, f"({'abcdefgh'[k]}) ")
+    for ax, (scene, _, _) in zip(axes[0], runs):
+        _frame_axes(ax, scene, snaps_t)
+    fig.suptitle(f"Nares Strait (Kane Basin): floes at t = {hours(t)} for {n} cohesion ranges", fontsize=12)
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return t
+
+
+def fig7d_ranges(runs, path, xmin_particles: float = 5):
+    """Fig 7d: the floe areas of every range at the shared time, complementary cumulative counts,
+    single particles (crushed ice) apart, the power-law exponent of each."""
+    import matplotlib.pyplot as plt
+
+    t = common_time(runs)
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(11.5, 4.8), layout="constrained")
+    fits = []
+    for (scene, snaps, _), c in zip(runs, RANGE_COLOURS):
+        snap = _at(snaps, t)
+        f = floe_area_fit(scene, snap, xmin_particles)
+        fits.append((snap, f))
+        xs = np.sort(f["areas_multi"])[::-1]
+        lab = (f"{cohesion(snap)}: {xs.size} floes, $\\alpha$ = {f['alpha']:.2f} $\\pm$ {f['se']:.2f}"
+               if np.isfinite(f["alpha"]) else f"{cohesion(snap)}: {xs.size} floes")
+        a2.step(xs, np.arange(1, xs.size + 1), where="post", color=c, label=lab)
+    width = 0.8 / len(fits)
+    for k, ((snap, f), c) in enumerate(zip(fits, RANGE_COLOURS)):
+        a1.bar(k * width, f["areas_single"].size, width=width, color=c, label=cohesion(snap))
+        a1.bar(1 + k * width, f["areas_multi"].size, width=width, color=c)
+        a1.bar(2 + k * width, int(np.sum(f["areas_multi"] >= f["xmin_km2"])), width=width, color=c)
+    a1.set_xticks(np.arange(3) + 0.4 - width / 2,
+                  ["single particles\n(crushed ice)", "floes of 2 or\nmore particles",
+                   f"floes $\\geq$ {xmin_particles:g}\nparticles (the fit)"])
+    a1.set_ylabel("number of floes")
+    a1.legend(fontsize=8)
+    a1.set_title("floe counts", fontsize=10)
+    a2.axvline(fits[0][1]["xmin_km2"], color="0.4", ls=":", lw=1.0,
+               label=f"x$_{{min}}$ = {fits[0][1]['xmin_km2']:.1f} km$^2$ ({xmin_particles:g} particles)")
+    a2.set_xscale("log")
+    a2.set_yscale("log")
+    a2.set_xlabel("floe area A [km$^2$]")
+    a2.set_ylabel("number of floes of area $\\geq$ A (2 or more particles)")
+    a2.legend(fontsize=8, loc="lower left")
+    a2.set_title("cumulative count; MLE power law p(A) ~ A$^{-\\alpha}$ above x$_{min}$", fontsize=10)
+    fig.suptitle(f"Nares Strait (Kane Basin), t = {hours(t)}: floe area distributions per cohesion range",
+                 fontsize=11)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return t, fits
+
+
+def fig7e_ranges(runs, path, run_hours: float = 72.0):
+    """Fig 7e: cumulative export per range, normalised as the paper does by the lowest cohesion
+    range's export at ``run_hours`` (or, while that run is short of it, at its latest frame)."""
+    import matplotlib.pyplot as plt
+
+    tables = [tb for _, _, tb in runs]
+    if any(tb is None for tb in tables):
+        raise SystemExit("figures: a cohesion range has no frames table (nares_frames.json)")
+    low = tables[0]["frames"]
+    ref_row = next((r for r in low if abs(r["time_h"] - run_hours) < 1e-6), low[-1])
+    ref = ref_row["exported_mass_kg"] if ref_row["exported_mass_kg"] > 0 else 1.0
+    fig, ax = plt.subplots(figsize=(7.8, 4.8), layout="constrained")
+    end = 0.0
+    for (scene, snaps, tb), c in zip(runs, RANGE_COLOURS):
+        t = np.array([r["time_h"] for r in tb["frames"]])
+        m = np.array([r["exported_mass_kg"] for r in tb["frames"]])
+        end = max(end, t[-1])
+        ax.plot(t, m / ref, "o-", color=c, ms=2.5, lw=1.4,
+                label=f"{cohesion(snaps[-1])} (frames to {t[-1]:g} h)")
+    ax.set_xlim(0, run_hours)
+    ax.set_xticks(np.arange(0, run_hours + 1, 12))
+    ax.set_xlabel("time [h]")
+    ax.set_ylabel(f"exported ice mass / the lowest range's at {ref_row['time_h']:g} h")
+    ax.legend(loc="upper left", fontsize=8)
+    ax.set_title(f"Nares Strait (Kane Basin): cumulative ice mass exported into Smith Sound\n"
+                 f"(1 = {ref:.3g} kg, the {cohesion(runs[0][1][-1])} run at {ref_row['time_h']:g} h)", fontsize=10)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return ref_row["time_h"], ref
+
+
 # ------------------------------------------------------------------------------------------ CLI
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -342,6 +468,10 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--out", default=None,
                     help="folder for the PNGs (default out/nares/figures, git-ignored; the committed ones "
                          "are experiments/nares/figures, written only when named)")
+    ap.add_argument("--compare", nargs="+", default=None, metavar="DIR",
+                    help="snapshots folders of other cohesion ranges on the same scene (e.g. "
+                         "experiments/nares/snapshots_c32-48): also draws the figures across ranges "
+                         "(Fig 7a-c floe maps, 7d distributions, 7e export)")
     ap.add_argument("--xmin-particles", type=float, default=5.0,
                     help="lower end of the power-law fit, in particle areas (default 5)")
     return ap
@@ -349,7 +479,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def output_paths(args) -> list[Path]:
     d = Path(args.out) if args.out is not None else DEFAULT_OUT
-    return [d / name for name in FIGURES]
+    return [d / name for name in FIGURES + (RANGE_FIGURES if args.compare else ())]
 
 
 def main(argv=None):
@@ -381,6 +511,16 @@ def main(argv=None):
         for r in table["frames"]:
             if any(abs(r["time_h"] * 3600 - s["time_s"]) < 1e-3 for s in snaps) or r is table["frames"][-1]:
                 print(f"export at {r['time_h']:g} h: {r['exported_mass_kg']:.4g} kg ({r['exported_particles']} particles)")
+    if args.compare:
+        runs = load_ranges([args.snapshots, *args.compare])
+        t = fig7abc_floes(runs, paths[4])
+        _, fits = fig7d_ranges(runs, paths[5], args.xmin_particles)
+        t_ref, ref = fig7e_ranges(runs, paths[6])
+        for snap, f in fits:
+            print(f"{cohesion(snap)} at {hours(t)}: {f['areas_single'].size} single particles, "
+                  f"{f['areas_multi'].size} floes of 2 or more, alpha = {f['alpha']:.3f} +- {f['se']:.3f} "
+                  f"(n = {f['n_tail']})")
+        print(f"export normalised by {ref:.4g} kg ({cohesion(runs[0][1][-1])} at {t_ref:g} h)")
     for p in paths:
         if p.is_file():
             print(f"wrote {p} ({p.stat().st_size / 1e3:.0f} kB)")

@@ -213,16 +213,31 @@ def check_snapshot(scene, snap, table, gate) -> dict:
                            check_exit(scene, snap, table, gate)]}
 
 
-def cohesion_comparison(runs: list[dict]) -> dict:
+def cohesion_comparison(runs: list[dict], tables: list) -> dict:
+    """Lower cohesion: more single-particle floes and more export, compared at the latest snapshot
+    time every range has (the runs may stand at different hours)."""
     s = {"statement": "lower cohesion gives more small floes and more export"}
     if len(runs) < 2:
         return {**s, "holds": None, "evaluated": False,
                 "why": f"{len(runs)} cohesion range run; the paper's Fig 7 needs (32, 48), (40, 56) and (48, 64) kPa"}
-    runs = sorted(runs, key=lambda r: r["c_min_kPa"])
-    small = [r["latest"]["single_particle_floes"] for r in runs]
-    exp = [[v for v in r["latest"]["exported_mass_kg"].values() if v is not None][-1] for r in runs]
-    holds = all(a > b for a, b in zip(small, small[1:])) and all(a > b for a, b in zip(exp, exp[1:]))
-    return {**s, "holds": bool(holds), "evaluated": True, "single_particle_floes": small, "exported_mass_kg": exp}
+    order = sorted(range(len(runs)), key=lambda k: runs[k]["c_min_kPa"])
+    shared = set.intersection(*[{round(a["time_h"], 3) for a in runs[k]["at"]} for k in order])
+    if not shared:
+        return {**s, "holds": None, "evaluated": False, "why": "the ranges share no snapshot time"}
+    t = max(shared)
+    small, exp = [], []
+    for k in order:
+        small.append(next(a for a in runs[k]["at"] if round(a["time_h"], 3) == t)["single_particle_floes"])
+        rows = [r for r in (tables[k] or {}).get("frames", []) if abs(r["time_h"] - t) < 1e-6]
+        exp.append(rows[0]["exported_mass_kg"] if rows else None)
+    holds_small = all(x > y for x, y in zip(small, small[1:]))
+    holds_exp = None if None in exp else all(x > y for x, y in zip(exp, exp[1:]))
+    return {**s, "holds": bool(holds_small and holds_exp), "evaluated": True, "time_h": t,
+            "c_kPa": [[runs[k]["c_min_kPa"], runs[k]["c_max_kPa"]] for k in order],
+            "single_particle_floes": small, "more_small_floes": holds_small,
+            "exported_mass_kg": exp, "more_export": holds_exp,
+            "note": "compared at the latest snapshot time all ranges have" + (
+                "" if t >= 72.0 - 1e-6 else f" ({t:g} h; the paper compares at 72 h)")}
 
 
 def _rel(d) -> str:
@@ -233,9 +248,10 @@ def _rel(d) -> str:
 def evaluate(snapshot_dirs) -> dict:
     fig = _module("nares_figures", "figures.py")
     sm = _module("nares_snapshots", "snapshots.py")
-    runs = []
+    runs, tables = [], []
     for d in snapshot_dirs:
         scene, snaps, table = fig.load(d)
+        tables.append(table)
         g = (table or {}).get("gate")
         gate = {"a": tuple(g["a_m"]), "b": tuple(g["b_m"]), "y_max": g["y_max_m"]} if g else sm.GATE
         latest = summary(scene, snaps[-1], table)
@@ -253,7 +269,7 @@ def evaluate(snapshot_dirs) -> dict:
                            "constriction_m": CONSTRICTION_M, "basin_m": BASIN_M, "rising_frames": RISING_FRAMES,
                            "min_exit_floes": MIN_EXIT_FLOES, "inlets_km": INLETS},
             "runs": runs,
-            "cohesion": cohesion_comparison(runs),
+            "cohesion": cohesion_comparison(runs, tables),
             "resolution_check": {"particles": 12753, "run": False,
                                  "why": "not run: the 8,691-particle run takes 8-10 min per simulated hour on 2 CPU "
                                         "cores, and a finer scene costs more per hour"}}

@@ -3,6 +3,7 @@ netCDF output parts, so that the figures (``figures.py``) regenerate from small 
 
     python experiments/nares/snapshots.py nares_run_part4.nc nares_run_part5.nc ... --hours 24,36,48,72
     python experiments/nares/snapshots.py PARTS... --hours 24,36 --out-dir experiments/nares/snapshots --merge
+    python experiments/nares/snapshots.py nares_ensemble.nc --member 0 --out-dir experiments/nares/snapshots_c32-48
 
 Writes into ``--out-dir`` (default ``out/nares/snapshots`` at the repository root, git-ignored;
 ``experiments/nares/snapshots`` holds the committed ones):
@@ -219,6 +220,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="folder to write into (default out/nares/snapshots, git-ignored; the committed "
                          "files are experiments/nares/snapshots, written only when named)")
     ap.add_argument("--merge", action="store_true", help="keep the frames already in the folder's table")
+    ap.add_argument("--member", type=int, default=None,
+                    help="for an ensemble's output (experiments/nares/ensemble.toml): the member to read; "
+                         "give each member its own --out-dir")
     return ap
 
 
@@ -246,7 +250,8 @@ def main(argv=None):
     want = {h: None for h in args.hours}
     meta = None
     for path in args.parts:
-        tr = read_trajectory(path)
+        tr = read_trajectory(path, member=args.member)
+        source = Path(path).name if args.member is None else f"{Path(path).name}:member {args.member}"
         sc = tr.scene.to_numpy()
         fp = scene_fingerprint(sc)
         rho_h = float(tr.params.get("rho_i", 900.0)) * float(tr.params.get("thickness", 1.0))
@@ -264,7 +269,7 @@ def main(argv=None):
                     want[h] = write_snapshot(
                         d / snapshot_name(h), time_s=t, positions=tr.positions[k], theta=tr.angles[k],
                         bond_intact=tr.bond_intact[k], labels=st["labels"], fingerprint=fp, c_min=c_min,
-                        c_max=c_max, rho_h=rho_h, source=Path(path).name)
+                        c_max=c_max, rho_h=rho_h, source=source)
             if round(t, 3) in seen:
                 continue
             seen.add(round(t, 3))
@@ -272,7 +277,7 @@ def main(argv=None):
             ex = exported(sc, tr.positions[k])
             rows.append({"time_h": t / 3600.0, **{k2: v for k2, v in st.items() if k2 != "labels"},
                          "exported_mass_kg": exported_mass(sc, tr.positions[k], rho_h),
-                         "exported_particles": int(ex.sum()), "file": Path(path).name})
+                         "exported_particles": int(ex.sum()), "file": source})
     if meta is None:  # pragma: no cover - argparse needs one part
         return
     old = d / SCENE_NPZ
