@@ -720,6 +720,66 @@ def read_trajectory(path: str | Path, member: int | None = None):
         )
 
 
+def extract_frames(src: str | Path, dst: str | Path, frames=(-1,), overwrite: bool = False) -> Path:
+    """Copy a run's output (single or ensemble) keeping only the frames ``frames`` (indices, negative
+    from the end): the static scene, every attribute, those frames' variables and their contact
+    history entries.  A compact restart point: :func:`read_restart` of the copy's frame ``k`` is
+    that of ``src``'s ``frames[k]``, so ``seaice-jax run --restart dst`` continues the run exactly.
+    Written through a temporary file; ``dst`` must differ from ``src``.
+
+    Raises:
+      ConfigError: no such file or frame, or ``dst`` exists (without ``overwrite``) or is ``src``.
+    """
+    import netCDF4
+
+    src, dst = Path(src), Path(dst)
+    if dst.resolve() == src.resolve():
+        raise ConfigError(f"extract_frames: dst = {str(dst)!r} is the source file; give another path")
+    check_output_path(dst, overwrite, "dst")
+    with _open(src) as ds:
+        if "time" not in ds.dimensions:
+            raise ConfigError(f"{src}: a scene file without frames (no 'time' dimension)")
+        nt = len(ds.dimensions["time"])
+        keep = []
+        for f in frames:
+            if not -nt <= int(f) < nt:
+                raise ConfigError(f"frames: {f} is not a frame of {src} ({nt} frames: 0 to {nt - 1}, or negative)")
+            keep.append(int(f) % nt)
+        entries = None
+        if "contact_count" in ds.variables:  # the ragged history: each frame's run of entries
+            counts = np.asarray(ds["contact_count"][:], np.int64).reshape(nt, -1).sum(axis=1)
+            start = np.concatenate([[0], np.cumsum(counts)])
+            entries = np.concatenate([np.arange(start[t], start[t + 1]) for t in keep]).astype(np.int64)
+        with atomic_path(dst) as tmp:
+            with netCDF4.Dataset(tmp, "w") as out:
+                out.setncatts({k: ds.getncattr(k) for k in ds.ncattrs()})
+                for name, dim in ds.dimensions.items():
+                    size = {"time": len(keep), "contact_entry": None if entries is None else len(entries)}.get(name)
+                    out.createDimension(name, size if name in ("time", "contact_entry") else len(dim))
+                for name, var in ds.variables.items():
+                    attrs = {k: var.getncattr(k) for k in var.ncattrs()}
+                    fill = attrs.pop("_FillValue", None)
+                    kw = {} if var.dtype == str else {"zlib": True, "complevel": 4}
+                    new = out.createVariable(name, var.dtype, var.dimensions, fill_value=fill, **kw)
+                    new.setncatts(attrs)
+                    lead = var.dimensions[0] if var.dimensions else None
+                    if lead == "time":
+                        data = [var[t] for t in keep]
+                        if var.dtype == str:
+                            for k, v in enumerate(data):
+                                new[k] = v
+                        else:
+                            new[:] = np.stack([np.asarray(d) for d in data]) if data else var[:0]
+                    elif lead == "contact_entry":
+                        if entries is not None and len(entries):
+                            new[:] = np.asarray(var[:])[entries]
+                    elif var.dimensions:
+                        new[:] = var[:]
+                    else:
+                        new.assignValue(var.getValue())
+    return dst
+
+
 def read_restart(path: str | Path, frame: int = -1) -> dict:
     """Host: everything an exact restart from frame ``frame`` of a run's output needs.
 

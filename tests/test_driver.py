@@ -202,3 +202,33 @@ def test_a_run_continued_at_another_dt_keeps_the_right_clock():
                   progress=False)
     np.testing.assert_array_equal(rest.times, whole.times[-3:])
     np.testing.assert_array_equal(rest.positions[-1], whole.positions[-1])
+
+
+def test_extracted_frames_restart_like_the_whole_output(tmp_path):
+    """``io.extract_frames`` keeps the chosen frames and only their contact history entries: the copy
+    reads back the same restart record as the source's frame, is smaller, and a restart from it
+    continues to the same final state, bit for bit."""
+    from seaice_jax import io
+
+    sheet, forcing, config = _breaking_sheet()
+    src = tmp_path / "run.nc"
+    traj = sj.run(sheet, PARAMS, forcing, duration=750.0, out=src, config=config, **RUN)
+    assert _broken(sheet, traj, 2) > 0  # bonds broke by frame 2 (500 s): history entries exist
+    dst = io.extract_frames(src, tmp_path / "frame2.nc", frames=[2])
+    a, b = io.read_restart(src, 2), io.read_restart(dst, 0)
+    assert b["schedule"] == a["schedule"] and b["config"] == a["config"]
+    for k in a["frame"]:
+        np.testing.assert_array_equal(b["frame"][k], a["frame"][k], err_msg=k)
+    assert len(a["contact"]) == 1 and len(a["contact"][0]["xi"]) > 0
+    for k in a["contact"][0]:
+        np.testing.assert_array_equal(b["contact"][0][k], a["contact"][0][k], err_msg=k)
+    assert dst.stat().st_size < src.stat().st_size
+    with pytest.raises(ConfigError, match="frames: 9"):
+        io.extract_frames(src, tmp_path / "bad.nc", frames=[9])
+    with pytest.raises(ConfigError, match="exists"):
+        io.extract_frames(src, dst, frames=[2])
+    with pytest.raises(ConfigError, match="source file"):
+        io.extract_frames(src, src)
+    on = driver.restart(dst, forcing=forcing, t_end=750.0, out=tmp_path / "on.nc", progress=False)
+    np.testing.assert_array_equal(on.positions[-1], traj.positions[-1])
+    np.testing.assert_array_equal(on.bond_intact[-1], traj.bond_intact[-1])

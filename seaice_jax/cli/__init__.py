@@ -9,11 +9,12 @@
     seaice-jax init --scene channel|nares --out scene.nc
     seaice-jax calibrate calibration/CONFIG.toml [--out fitted.toml]
     seaice-jax plot RUN.nc [--frame K] [--out FIG.png]
+    seaice-jax extract RUN.nc --out POINT.nc [--frames -1]   (a compact restart point)
 
 Without CONFIG, ``run`` runs the default scene shipped with the package (a bonded sheet that breaks
 off its coast under a wind along it; ``seaice_jax/scenes/default.toml``).
 
-One module per sub-command: :mod:`.run`, :mod:`.ensemble`, :mod:`.plot`, :mod:`.init`, :mod:`.calibrate`; this
+One module per sub-command: :mod:`.run`, :mod:`.ensemble`, :mod:`.plot`, :mod:`.init`, :mod:`.calibrate`, :mod:`.extract`; this
 package builds the parser (:func:`build_parser`) and is the console entry point (:func:`main`).
 A :class:`~seaice_jax.errors.SeaIceError` (or an ``OSError`` the checks could not foresee) prints one
 line and gives exit status 2; Ctrl-C before a run's chunk loop prints one line and gives 130.
@@ -27,6 +28,7 @@ import sys
 from .. import __version__
 from ..errors import RunInterrupted, SeaIceError
 from . import calibrate as calibrate_cmd
+from . import extract as extract_cmd
 from . import ensemble as ensemble_cmd
 from . import init as init_cmd
 from . import plot as plot_cmd
@@ -48,6 +50,7 @@ def build_parser() -> argparse.ArgumentParser:
     animate_cmd.add_animate_parser(sub)
     init_cmd.add_init_parser(sub)
     calibrate_cmd.add_calibrate_parser(sub)
+    extract_cmd.add_extract_parser(sub)
     return parser
 
 
