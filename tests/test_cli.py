@@ -127,6 +127,27 @@ def test_plot_frame_out_of_range_is_one_line(tmp_path, capsys):
     assert rc == 2 and "--frame = 999" in err and "3 frames" in err and "Traceback" not in err
 
 
+def test_extract_keeps_the_frames_asked_and_refuses_bad_input(tmp_path, capsys):
+    """``seaice-jax extract``: the last frame by default, a list on request; a missing file, a frame
+    that is not there and unparsable frames are one line each, naming the value."""
+    out = tmp_path / "r.nc"
+    traj = sj.run(sj.sheet(4, 3), sj.Params(), sj.Forcing(wind=sj.forcing.constant(10.0, 0.0)), duration=600.0,
+                  output_interval=300.0, out=out, progress=False)
+    assert main(["extract", str(out), "--out", str(tmp_path / "last.nc")]) == 0
+    last = sj.read_trajectory(tmp_path / "last.nc")
+    assert last.n_frames == 1 and last.times[0] == traj.times[-1]
+    assert (last.positions[0] == traj.positions[-1]).all()
+    assert main(["extract", str(out), "--frames", "0,-1", "--out", str(tmp_path / "two.nc")]) == 0
+    assert list(sj.read_trajectory(tmp_path / "two.nc").times) == [traj.times[0], traj.times[-1]]
+    capsys.readouterr()
+    for argv, needle in ((["missing.nc"], "does not exist"), ([str(out), "--frames", "7"], "frames: 7"),
+                         ([str(out), "--frames", "x"], "--frames = 'x'")):
+        rc = main(["extract", *argv, "--out", str(tmp_path / "bad.nc")])
+        err = capsys.readouterr().err
+        assert rc == 2 and needle in err and "Traceback" not in err, (argv, err)
+    assert not (tmp_path / "bad.nc").exists()
+
+
 # ----------------------------------------------------------------------------- no command rewrites committed files
 ROOT = Path(__file__).resolve().parents[1]
 
