@@ -270,9 +270,18 @@ def evaluate(snapshot_dirs) -> dict:
                            "min_exit_floes": MIN_EXIT_FLOES, "inlets_km": INLETS},
             "runs": runs,
             "cohesion": cohesion_comparison(runs, tables),
-            "resolution_check": {"particles": 12753, "run": False,
-                                 "why": "not run: the 8,691-particle run takes 8-10 min per simulated hour on 2 CPU "
-                                        "cores, and a finer scene costs more per hour"}}
+            "resolution_check": RESOLUTION_CHECK}
+
+
+#: the paper's 12,753-particle check: not run; what it would cost, measured on 2026-12-23 (this 2-core CPU)
+RESOLUTION_CHECK = {
+    "particles": 12753, "run": False,
+    "scene": "seaice-jax init --scene nares --particles 13460: 12,741 ice + 712 boundary particles, 38,777 bonds",
+    "measured": {"dt_s": 0.293, "dt_estimate_s": 0.4231, "intact_steps_per_s": 102.6,
+                 "reference_9280_cells": {"dt_s": 0.347, "intact_steps_per_s": 137.5}},
+    "why": "not run: per simulated hour it costs 1.59x the 8,691-particle run (1.34x per step, a 1.18x smaller dt, "
+           "measured intact over 0.25 h), about 11-16 h of this CPU alone for 72 h (the 8,691-particle run: 7-10 h "
+           "alone, 15.6 h as run); it needs a GPU or sessions of its own"}
 
 
 def draw(scene, snap, checks, path):
