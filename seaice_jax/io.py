@@ -740,6 +740,8 @@ def extract_frames(src: str | Path, dst: str | Path, frames=(-1,), overwrite: bo
         if "time" not in ds.dimensions:
             raise ConfigError(f"{src}: a scene file without frames (no 'time' dimension)")
         nt = len(ds.dimensions["time"])
+        if not len(frames):
+            raise ConfigError(f"frames: none given; give at least one frame of {src} (-1: the last)")
         keep = []
         for f in frames:
             if not -nt <= int(f) < nt:
@@ -753,9 +755,9 @@ def extract_frames(src: str | Path, dst: str | Path, frames=(-1,), overwrite: bo
         with atomic_path(dst) as tmp:
             with netCDF4.Dataset(tmp, "w") as out:
                 out.setncatts({k: ds.getncattr(k) for k in ds.ncattrs()})
+                sizes = {"time": len(keep)} if entries is None else {"time": len(keep), "contact_entry": len(entries)}
                 for name, dim in ds.dimensions.items():
-                    size = {"time": len(keep), "contact_entry": None if entries is None else len(entries)}.get(name)
-                    out.createDimension(name, size if name in ("time", "contact_entry") else len(dim))
+                    out.createDimension(name, sizes.get(name, len(dim)))
                 for name, var in ds.variables.items():
                     attrs = {k: var.getncattr(k) for k in var.ncattrs()}
                     fill = attrs.pop("_FillValue", None)
@@ -764,12 +766,11 @@ def extract_frames(src: str | Path, dst: str | Path, frames=(-1,), overwrite: bo
                     new.setncatts(attrs)
                     lead = var.dimensions[0] if var.dimensions else None
                     if lead == "time":
-                        data = [var[t] for t in keep]
                         if var.dtype == str:
-                            for k, v in enumerate(data):
-                                new[k] = v
+                            for k, t in enumerate(keep):
+                                new[k] = var[t]
                         else:
-                            new[:] = np.stack([np.asarray(d) for d in data]) if data else var[:0]
+                            new[:] = np.stack([np.asarray(var[t]) for t in keep])
                     elif lead == "contact_entry":
                         if entries is not None and len(entries):
                             new[:] = np.asarray(var[:])[entries]

@@ -232,7 +232,8 @@ def cohesion_comparison(runs: list[dict], tables: list) -> dict:
         exp.append(rows[0]["exported_mass_kg"] if rows else None)
     holds_small = all(x > y for x, y in zip(small, small[1:]))
     holds_exp = None if None in exp else all(x > y for x, y in zip(exp, exp[1:]))
-    return {**s, "holds": bool(holds_small and holds_exp), "evaluated": True, "time_h": t,
+    holds = None if holds_exp is None else bool(holds_small and holds_exp)  # None: an export frame is missing
+    return {**s, "holds": holds, "evaluated": True, "time_h": t,
             "c_kPa": [[runs[k]["c_min_kPa"], runs[k]["c_max_kPa"]] for k in order],
             "single_particle_floes": small, "more_small_floes": holds_small,
             "exported_mass_kg": exp, "more_export": holds_exp,
