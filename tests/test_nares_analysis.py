@@ -56,6 +56,28 @@ def test_mle_closed_form_and_standard_error():
         figures.pareto_mle([1.0, 2.0], 0.0)
 
 
+def test_alpha_table_discrete_correction_on_whole_particle_floes():
+    # floes of whole particles: a discrete power law p(s) ~ s^-2.5 over s = 1, 2, ... particles
+    # (scipy's zipf), areas s x 2.76 km^2.  The continuous MLE with its threshold at 0.99 k cells
+    # treats the tail as if it started at k, not at k - 1/2, and is biased; the threshold at k - 1/2
+    # cells (Clauset et al. 2009, eq. 3.7) is within a few standard errors for k >= 5.
+    from scipy import stats
+
+    alpha, cell = 2.5, 2.76
+    s = stats.zipf(alpha).rvs(size=400_000, random_state=np.random.default_rng(3))
+    areas = cell * s[s >= 2].astype(np.float64)
+    rows = {r["xmin_particles"]: r for r in figures.alpha_table(areas, cell, (5, 10))}
+    for k, r in rows.items():
+        assert r["n"] == int(np.sum(s >= k))
+        assert abs(r["alpha_discrete"] - alpha) < 4 * r["se"], (k, r)
+    assert rows[5]["alpha"] - alpha > 8 * rows[5]["se"], rows[5]  # the uncorrected estimate is biased high
+    # "without the largest floe" is the same estimator on all but the largest area
+    ref = figures.pareto_mle(np.sort(areas)[:-1], 0.99 * 5 * cell)
+    assert (rows[5]["alpha_no_largest"], rows[5]["se_no_largest"]) == pytest.approx(ref[:2], rel=1e-12)
+    md = figures.alpha_table_markdown(list(rows.values())).splitlines()
+    assert len(md) == 4 and md[2].startswith("| 5 | ")
+
+
 def _toy_scene():
     """Six particles: 0-3 free ice north of a gate along y = 0 (a = (-10, 0) km -> b = (10, 0) km,
     downstream to the south), 4 a fixed coast particle, 5 free ice already south of the gate."""
@@ -192,6 +214,35 @@ def test_paper_checks_see_a_moved_inlet_and_a_cut(nares_scene):
     assert all(v["fraction_landfast"] == 1.0 for k, v in inlets["inlets"].items() if k != name)
     assert kennedy["holds"]
     assert crack["holds"] and crack["constriction_particles_tied_to_basin"] == 0
+    assert inlets["inlets"][name]["stayed_median_distance_to_mouth_m"] is None  # every particle moved
+
+
+def test_mouth_distance_says_where_in_an_inlet_the_ice_moved(nares_scene):
+    """Move the half of an inlet's ice nearest the basin: the moved particles' median distance to the
+    mouth is below the stayed ones', and both lie within the inlet's depth (the farthest particle)."""
+    from scipy.spatial import cKDTree
+
+    sc = nares_scene
+    x_ref = np.asarray(sc.x_ref, np.float64)
+    free = paper_checks._free(sc)
+    box = free & paper_checks._box(x_ref, paper_checks.INLETS["western inlet at y = 58 km"])
+    d_mouth = np.full(len(x_ref), np.inf)
+    d_mouth[box] = cKDTree(x_ref[free & ~box]).query(x_ref[box])[0]
+    outer = box & (d_mouth <= np.median(d_mouth[box]))
+    x = x_ref.copy()
+    x[outer, 1] -= 500.0
+    r = paper_checks.mouth_distance(sc, _state(sc, x, np.asarray(sc.bond_active, bool)), box)
+    assert r["moved_median_distance_to_mouth_m"] == pytest.approx(np.median(d_mouth[outer]), rel=1e-12)
+    assert r["stayed_median_distance_to_mouth_m"] == pytest.approx(np.median(d_mouth[box & ~outer]), rel=1e-12)
+    assert r["moved_median_distance_to_mouth_m"] < r["stayed_median_distance_to_mouth_m"] <= r["inlet_depth_m"]
+    assert r["inlet_depth_m"] == pytest.approx(d_mouth[box].max(), rel=1e-12)
+    assert r["mouth_particles"] > 0 and r["mouth_median_displacement_m"] == 0.0  # the basin ice did not move
+    # now the ice outside the inlet moves 2 km, the inlet's own ice stays: the mouth's ice says 2 km
+    x = x_ref.copy()
+    x[free & ~box, 0] += 2e3
+    r = paper_checks.mouth_distance(sc, _state(sc, x, np.asarray(sc.bond_active, bool)), box)
+    assert r["mouth_median_displacement_m"] == pytest.approx(2e3, rel=1e-12)
+    assert r["moved_median_distance_to_mouth_m"] is None
 
 
 def test_paper_checks_on_the_committed_snapshots(tmp_path):

@@ -260,6 +260,37 @@ def floe_area_fit(scene, snap, xmin_particles: float):
             "xmin_particles": xmin_particles, "alpha": alpha, "se": se, "n_tail": n}
 
 
+def alpha_table(areas_multi, cell_km2: float, xmin_particles=(2, 3, 5, 10)) -> list[dict]:
+    """How the exponent depends on the lower end of the fit, for floes of whole particles.
+
+    Per ``k`` in ``xmin_particles`` (floes of ``k`` particles or more, threshold ``0.99 k`` cells as in
+    :func:`floe_area_fit`): the continuous MLE (``alpha``, ``se``, ``n``); the same tail with the
+    threshold at ``k - 1/2`` cells (``alpha_discrete``: Clauset, Shalizi and Newman 2009, eq. 3.7, the
+    approximation for data in whole units, which the areas are); and the continuous MLE without the
+    largest floe (``alpha_no_largest``, ``se_no_largest``).  Areas in km^2."""
+    x = np.sort(np.asarray(areas_multi, np.float64))
+    rows = []
+    for k in xmin_particles:
+        xmin = 0.99 * k * cell_km2
+        a, se, n = pareto_mle(x, xmin)
+        tail = x[x >= xmin]
+        a_d = pareto_mle(tail, (k - 0.5) * cell_km2)[0] if k > 0.5 and tail.size else float("nan")
+        a_nl, se_nl, _ = pareto_mle(x[:-1], xmin) if x.size > 1 else (float("nan"), float("nan"), 0)
+        rows.append({"xmin_particles": k, "xmin_km2": xmin, "n": n, "alpha": a, "se": se,
+                     "alpha_discrete": a_d, "alpha_no_largest": a_nl, "se_no_largest": se_nl})
+    return rows
+
+
+def alpha_table_markdown(rows) -> str:
+    """:func:`alpha_table` as the Markdown table of the README."""
+    out = ["| A_min (particles) | n | alpha | alpha with A_min - 1/2 particle (discrete correction) | "
+           "alpha without the largest floe |", "|---:|---:|---:|---:|---:|"]
+    for r in rows:
+        out.append(f"| {r['xmin_particles']:g} | {r['n']} | {r['alpha']:.2f} +- {r['se']:.2f} | "
+                   f"{r['alpha_discrete']:.2f} | {r['alpha_no_largest']:.2f} +- {r['se_no_largest']:.2f} |")
+    return "\n".join(out)
+
+
 def fig7d_floe_areas(scene, snap, path, xmin_particles: float = 5):
     import matplotlib.pyplot as plt
 
@@ -507,6 +538,9 @@ def main(argv=None):
               f"(single {int(np.sum(counts == 1))}), largest {counts.max()} particles")
     print(f"{hours(last['time_s'])}: alpha = {f['alpha']:.3f} +- {f['se']:.3f} (n = {f['n_tail']} floes >= "
           f"xmin = {f['xmin_km2']:.2f} km2 = {f['xmin_particles']:g} particles)")
+    print(f"{hours(last['time_s'])}: the exponent against the lower end of the fit "
+          f"(floes of 2 or more particles, {f['cell_km2']:.2f} km2 each):")
+    print(alpha_table_markdown(alpha_table(f["areas_multi"], f["cell_km2"])))
     if table is not None:
         for r in table["frames"]:
             if any(abs(r["time_h"] * 3600 - s["time_s"]) < 1e-3 for s in snaps) or r is table["frames"][-1]:

@@ -70,6 +70,7 @@ BASIN_M = 60e3           # the basin ice: more than this upstream of the gate
 RISING_FRAMES = 4
 MIN_EXIT_FLOES = 5
 XMIN_PARTICLES = 5
+MOUTH_M = 5e3            # the ice at an inlet's mouth: free ice outside its box within this of the box's ice
 EXPORT_HOURS = (24, 48, 72)
 
 
@@ -107,9 +108,39 @@ def upstream_distance(positions, gate) -> np.ndarray:
     return -((positions - np.asarray(gate["a"], np.float64)) @ sm.gate_normal(gate["a"], gate["b"]))
 
 
+def mouth_distance(scene, snap, mask) -> dict:
+    """Where in an inlet the ice that moved lay, and how the ice at its mouth moved.
+
+    Per particle of ``mask``, the distance [m] at t = 0 from its centroid to the nearest free particle
+    outside ``mask`` (the ice of the basin or of the next arm: small at the mouth, largest at the head
+    of the inlet); the medians of the particles that moved at least :data:`LANDFAST_M` and of those
+    that did not (None where there are none); the largest (``inlet_depth_m``).  And the median
+    displacement [m] of the free ice outside ``mask`` within :data:`MOUTH_M` of it (the ice that
+    shears past the mouth)."""
+    from scipy.spatial import cKDTree
+
+    x_ref = np.asarray(scene.x_ref, np.float64)
+    outside = _free(scene) & ~mask
+    dist, _ = cKDTree(x_ref[outside]).query(x_ref[mask])
+    disp = np.linalg.norm(snap["positions"] - x_ref, axis=1)
+    moved = disp[mask] >= LANDFAST_M
+    d_out, _ = cKDTree(x_ref[mask]).query(x_ref[outside])
+    at_mouth = disp[outside][d_out < MOUTH_M]
+
+    def med(sel):
+        return float(np.median(dist[sel])) if sel.any() else None
+
+    return {"moved_median_distance_to_mouth_m": med(moved), "stayed_median_distance_to_mouth_m": med(~moved),
+            "inlet_depth_m": float(dist.max()), "mouth_particles": int(at_mouth.size),
+            "mouth_median_displacement_m": float(np.median(at_mouth)) if at_mouth.size else None}
+
+
 def check_inlets(scene, snap) -> dict:
     free = _free(scene)
-    per = {name: landfast(scene, snap, free & _box(scene.x_ref, box)) for name, box in INLETS.items()}
+    per = {}
+    for name, box in INLETS.items():
+        mask = free & _box(scene.x_ref, box)
+        per[name] = {**landfast(scene, snap, mask), **mouth_distance(scene, snap, mask)}
     worst = min(v["fraction_landfast"] for v in per.values())
     return {"statement": "landfast ice in the fjords and inlets stays put",
             "holds": bool(worst >= LANDFAST_FRACTION),
@@ -180,6 +211,10 @@ def summary(scene, snap, table) -> dict:
             "largest_floe_km2": st["largest_floe_area_km2"], "largest_floe_particles": st["largest_floe_particles"],
             "power_law_alpha": fit["alpha"], "power_law_alpha_se": fit["se"], "power_law_n": fit["n_tail"],
             "power_law_xmin_km2": fit["xmin_km2"],
+            # the same tail with its threshold at XMIN_PARTICLES - 1/2 cells: the estimate for areas in
+            # whole particles (figures.alpha_table; less biased, tests/test_nares_analysis.py)
+            "power_law_alpha_discrete": fig.alpha_table(fit["areas_multi"], fit["cell_km2"],
+                                                        (XMIN_PARTICLES,))[0]["alpha_discrete"],
             "exported_mass_kg": {f"{h}h": rows[h]["exported_mass_kg"] if h in rows else None for h in EXPORT_HOURS}}
 
 
@@ -199,7 +234,9 @@ def observations(latest: dict, first_exit_h: float) -> list[dict]:
                  "arched periods, uniform 1 m ice against 1-4 m, and another gate"},
         {"quantity": "floe area power-law exponent",
          "ours": f"alpha = {latest['power_law_alpha']:.2f} +- {latest['power_law_alpha_se']:.2f} at {t:.0f} h (floes of "
-                 f"{XMIN_PARTICLES}+ particles, >= {latest['power_law_xmin_km2']:.1f} km^2)",
+                 f"{XMIN_PARTICLES}+ particles, >= {latest['power_law_xmin_km2']:.1f} km^2; "
+                 f"{latest['power_law_alpha_discrete']:.2f} with the threshold at {XMIN_PARTICLES - 0.5:g} "
+                 f"particles, the estimate for areas in whole particles)",
          "observed": "area slopes 1.65-2.03 for floes of 50 m^2-5 km^2 (Denton & Timmermans 2022); power laws "
                      "over 2-30 km in MODIS images (Stern et al. 2018)",
          "fair": "partly: our floes are whole particles of 2.76 km^2, so the fit covers 14-10,000 km^2, above the "
@@ -268,7 +305,7 @@ def evaluate(snapshot_dirs) -> dict:
             "thresholds": {"landfast_m": LANDFAST_M, "landfast_fraction": LANDFAST_FRACTION,
                            "arch_fraction": ARCH_FRACTION, "kennedy_y_m": KENNEDY_Y_M,
                            "constriction_m": CONSTRICTION_M, "basin_m": BASIN_M, "rising_frames": RISING_FRAMES,
-                           "min_exit_floes": MIN_EXIT_FLOES, "inlets_km": INLETS},
+                           "min_exit_floes": MIN_EXIT_FLOES, "mouth_m": MOUTH_M, "inlets_km": INLETS},
             "runs": runs,
             "cohesion": cohesion_comparison(runs, tables),
             "resolution_check": RESOLUTION_CHECK}
