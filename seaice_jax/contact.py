@@ -153,15 +153,18 @@ class ContactHistory:
       u_ref [N, 2] m             displacements when the list was built (skin check)
       skin [] m                  broad-phase margin
       radius_typ [] m            median bounding radius of the real particles (sizing)
-      max_dev [] m               largest relative displacement since the list was built
-      flags [] int32             overflow bitmask (``partition.FLAG_*``)
-      n_pairs [] int32           candidate pairs found by the last rebuild
-      n_scan [] int32            pairs enumerated by the last rebuild
-      n_near [] int32            most pairs in the narrow phase at one step since the rebuild
+      max_dev [] m               largest relative displacement since a list was built, over the chunk
+      flags [] int32             overflow bitmask (``partition.FLAG_*``) of the chunk so far
+      n_pairs [] int32           most candidate pairs found by a rebuild of the chunk
+      n_scan [] int32            most pairs enumerated by a rebuild of the chunk
+      n_near [] int32            most pairs in the narrow phase at one step of the chunk
       n_clip [] int32            most of those not separated along their centre line and clipped on the
                                  slab's edges (``overlap.slab_overlap``) at one step
       n_wide [] int32            most of those whose slab meets more than ``overlap.SLAB_EDGES`` edges of
                                  a polygon (clipped on all edges) at one step
+    The flags and counts cover the whole chunk (:func:`start_chunk` clears them, a rebuild keeps
+    them): an overflow in any of a chunk's rebuild blocks reaches the host, which grows the
+    buffers and redoes the chunk; the maxima size the buffers (``contact_buffers``).
     Static (pytree metadata): ``scan_capacity`` (the broad phase's enumeration buffer) and
     ``narrow_capacity`` (the per-step narrow-phase slots, <= ``C``), ``clip_capacity`` (the slots
     of the slab clip, <= ``narrow_capacity``: the narrow pairs that the separating-axis test along
@@ -401,10 +404,21 @@ def refresh(config, ctx, state):
         pair_i=pl.i, pair_j=pl.j, pair_bond=pl.bond, valid=pl.valid, d_ref=d_ref, reach=reach,
         xi=carry(h.xi, zf), ridged=carry(h.ridged, zf), offset=carry(h.offset, zf),
         was_intact=carry(h.was_intact, pl.valid & (pl.bond >= 0)), f_n=carry(h.f_n, zf), f_t=carry(h.f_t, zf),
-        u_ref=jax.lax.stop_gradient(state.u), max_dev=jnp.zeros_like(h.max_dev),
-        flags=pl.flags, n_pairs=pl.n_pairs, n_scan=pl.n_scan, n_near=jnp.zeros_like(h.n_near),
-        n_clip=jnp.zeros_like(h.n_clip),
+        u_ref=jax.lax.stop_gradient(state.u),
+        # an overflow of an earlier block of the chunk stays flagged (the host redoes the chunk)
+        flags=(h.flags | pl.flags).astype(jnp.int32), n_pairs=jnp.maximum(h.n_pairs, pl.n_pairs),
+        n_scan=jnp.maximum(h.n_scan, pl.n_scan),
     )
+    return state.replace(extra={**state.extra, "contact": new})
+
+
+def start_chunk(state):
+    """The state with the contact history's flags and counts cleared (at the start of a chunk,
+    inside jit: they then cover that chunk only, see :class:`ContactHistory`)."""
+    h = state.extra["contact"]
+    zi = jnp.zeros_like(h.flags)
+    new = h.replace(max_dev=jnp.zeros_like(h.max_dev), flags=zi, n_pairs=zi, n_scan=zi, n_near=zi, n_clip=zi,
+                    n_wide=zi)
     return state.replace(extra={**state.extra, "contact": new})
 
 

@@ -19,7 +19,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import partition
-from .contact import ContactHistory, _default_wide, init_history, pair_statics
+from .contact import _MIN_CLIP, _MIN_NARROW, _MIN_WIDE, ContactHistory, _default_wide, init_history, pair_statics
 from .errors import CapacityError, ConfigError
 
 
@@ -41,9 +41,11 @@ def grow(config, state):
     """Host: a Config with larger contact buffers / skin after :func:`overflowed` (the chunk is then
     redone from its saved start, after :func:`resize_history`).
 
-    Pair / scan / clip overflow: 1.5 x the size that was needed (at least 2 x the old capacity);
-    narrow phase: 2 x the need, at least 4 x the old capacity (its slots are cheap; at most the pair
-    capacity, the clip at most the narrow phase).  Skin exceeded: 3 x the largest
+    Pair / scan overflow: 1.5 x the size that was needed (at least 2 x the old capacity).  The
+    per-step slot buffers (narrow phase, slab clip, full clip) that overflowed: :func:`slot_target`
+    of the need (1.5 x + a margin; the narrow phase at most the pair capacity, the clip at most the
+    narrow phase) -- every slot costs time at every step, so they get no more room than that, and
+    :func:`right_size` shrinks them again when the need falls.  Skin exceeded: 3 x the largest
     relative displacement seen in the chunk (at least 1.25 x the old skin), and the pair and scan
     capacities scaled by the growth of the cell area ``((2r + s') / (2r + s))^2``.
 
@@ -77,17 +79,15 @@ def grow(config, state):
         g = ((2 * r + new_skin) / (2 * r + skin)) ** 2
         new_cap, new_scan = int(math.ceil(new_cap * g)), int(math.ceil(new_scan * g))
     if flags & partition.FLAG_NARROW:
-        # 4x: the narrow slots are cheap (prefilter, separating-axis test, law); the clip slots are
-        # the costly ones and grow by 2x -- fewer recompiles and redone chunks as the ice breaks
-        new_narrow = max(4 * narrow, int(math.ceil(2.0 * n_near)))
-    new_narrow = min(max(new_narrow, int(math.ceil(narrow * new_cap / cap))), new_cap)
+        new_narrow = max(narrow + 1, slot_target(n_near, _MIN_NARROW))
+    new_narrow = min(new_narrow, new_cap)
     new_clip = clip
     if flags & partition.FLAG_CLIP:
-        new_clip = max(2 * clip, int(math.ceil(1.5 * n_clip)))
-    new_clip = min(new_clip, new_narrow)  # grown only on its own overflow: its slots are the costly ones
+        new_clip = max(clip + 1, slot_target(n_clip, _MIN_CLIP))
+    new_clip = min(new_clip, new_narrow)
     new_wide = wide
     if flags & partition.FLAG_WIDE:
-        new_wide = max(2 * wide, int(math.ceil(1.5 * n_wide)))
+        new_wide = max(wide + 1, slot_target(n_wide, _MIN_WIDE))
     new_wide = min(new_wide, new_clip)
     print(f"seaice_jax: contact: {describe_flags(flags)} exceeded -> pair capacity {cap} -> {new_cap}, "
           f"scan capacity {scan} -> {new_scan}, narrow-phase capacity {narrow} -> {new_narrow}, "
@@ -96,6 +96,51 @@ def grow(config, state):
     return config.replace(contact_capacity=new_cap, contact_scan_capacity=new_scan,
                           contact_narrow_capacity=new_narrow, contact_clip_capacity=new_clip,
                           contact_wide_capacity=new_wide, contact_skin=float(new_skin))
+
+
+def slot_target(need: int, margin: int) -> int:
+    """Slots for a per-step buffer that needed ``need`` at most: ``1.5 need + margin``, as
+    ``contact.sized_config`` sizes them on the scene."""
+    return int(math.ceil(1.5 * need)) + margin
+
+
+#: a slot buffer larger than this times :func:`slot_target` of its chunk's need is shrunk to it
+SHRINK_ABOVE = 1.5
+
+
+def right_size(config, state):
+    """Host, after a chunk that did not overflow: a Config with the per-step slot buffers (narrow
+    phase, slab clip, full clip) shrunk to :func:`slot_target` of the chunk's need where they hold
+    more than :data:`SHRINK_ABOVE` times that, or None where nothing changes.
+
+    Every slot is worked on at every step whether a pair fills it or not (on the Nares ice at 72 h,
+    40,368 narrow-phase slots for 11,410 pairs: 38.5 ms per step, against 24.4 ms with 17,152 slots;
+    ``benchmarks/RESULTS.md``), and growth (:func:`grow`) sizes to the need of the chunk that
+    overflowed, so a buffer stays too large after the ice it was grown for has moved apart.  The
+    state's history is then reallocated with :func:`resize_history` and the chunk recompiled (the
+    slots are per-step temporaries: no pair's history changes).  The pair and scan buffers of the
+    broad phase are left as they are.  The needs are the most at one step of the chunk over the
+    members of an ensemble."""
+    h = _history(state)
+    if h is None:
+        return None
+    narrow, clip, wide = h.narrow_capacity, h.clip_capacity, h.wide_capacity
+    need = {k: int(np.max(np.asarray(getattr(h, k)))) for k in ("n_near", "n_clip", "n_wide")}
+
+    def fit(cap, n, margin):
+        t = slot_target(n, margin)
+        return t if cap > SHRINK_ABOVE * t else cap
+
+    new_narrow = min(fit(narrow, need["n_near"], _MIN_NARROW), h.capacity)
+    new_clip = min(fit(clip, need["n_clip"], _MIN_CLIP), new_narrow)
+    new_wide = min(fit(wide, need["n_wide"], _MIN_WIDE), new_clip)
+    if (new_narrow, new_clip, new_wide) == (narrow, clip, wide):
+        return None
+    print(f"seaice_jax: contact: slot buffers larger than needed -> narrow-phase capacity {narrow} -> {new_narrow} "
+          f"(need {need['n_near']}), clip capacity {clip} -> {new_clip} (need {need['n_clip']}), full-clip capacity "
+          f"{wide} -> {new_wide} (need {need['n_wide']})", file=sys.stderr)
+    return config.replace(contact_narrow_capacity=new_narrow, contact_clip_capacity=new_clip,
+                          contact_wide_capacity=new_wide)
 
 
 def resize_history(config, state, scene):

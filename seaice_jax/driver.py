@@ -444,9 +444,24 @@ def drive(plan: Plan, scene: Scene, params: Sequence[Params], forcing: Forcing, 
     with _Interrupts(say, "the compilation") as irq_compile:
         compiled, chunk_fn = compile_chunk(config, state)
         if config.integrator == "verlet" and not primed:
-            pf = make_prime(config)
-            state = jax.jit(jax.vmap(pf, in_axes=(0, 0, scene_axes, None, None)) if batched else pf)(
-                state, d_params, d_scene, d_forcing, d_dt)
+            unprimed = state
+
+            def primed_state(cfg, st):
+                pf = make_prime(cfg)
+                return jax.jit(jax.vmap(pf, in_axes=(0, 0, scene_axes, None, None)) if batched else pf)(
+                    st, d_params, d_scene, d_forcing, d_dt)
+
+            state = primed_state(config, unprimed)
+            # the first forces with too small contact buffers: grow them and prime again
+            while config.contact and contact_buffers.overflowed(_fetch(state) if multi else state):
+                config = contact_buffers.grow(config, _fetch(state) if multi else state)
+                print("seaice_jax: a contact buffer overflowed at the first forces; priming again with capacity "
+                      f"{config.contact_capacity} pairs", file=sys.stderr)
+                unprimed = contact_buffers.resize_history(config, _fetch(unprimed) if multi else unprimed, host_scene)
+                if multi:
+                    unprimed = place(unprimed)
+                compiled, chunk_fn = compile_chunk(config, unprimed)
+                state = primed_state(config, unprimed)
         jax.block_until_ready(state)
     compile_s = _time.perf_counter() - t_c0
     if irq_compile.requested is not None:
@@ -481,7 +496,7 @@ def drive(plan: Plan, scene: Scene, params: Sequence[Params], forcing: Forcing, 
     bar = _progress(show, t_end, n_active, t_start=t_start)
     real_bonds = np.asarray(scene_np.bond_active)
     t_run0 = t_ckpt = _time.perf_counter()
-    steps_done, grown, stopped_early = 0, 0, False
+    steps_done, grown, resized, stopped_early = 0, 0, 0, False
     host_s = 0.0  # wall seconds on the host after the chunks: frames fetched, floes labelled, output written
     good_state = state  # the last state that finished a chunk without diverging
     chunk_log = []  # per chunk: simulated time, wall seconds since the start, steps, broken bonds
@@ -525,6 +540,13 @@ def drive(plan: Plan, scene: Scene, params: Sequence[Params], forcing: Forcing, 
                                       kept if keep_frames else [kept[0], {k: v[-1:] for k, v in last.items()}],
                                       params, config, writer)
                 steps_done += config.frames_per_chunk * config.steps_per_frame
+                smaller = contact_buffers.right_size(config, h_state) if config.contact else None
+                if smaller is not None:  # slot buffers far above this chunk's need: shrink, recompile
+                    config = smaller
+                    h_state = contact_buffers.resize_history(config, h_state, host_scene)
+                    state = place(h_state) if multi else h_state
+                    compiled, chunk_fn = compile_chunk(config, state)
+                    resized += 1
                 good_state = h_state
                 t_h0 = _time.perf_counter()
                 if writer is not None:
@@ -564,7 +586,7 @@ def drive(plan: Plan, scene: Scene, params: Sequence[Params], forcing: Forcing, 
         "n_particles": scene.n_active, "n_bonds": scene.n_active_bonds, "precision": config.precision,
         "chunks": chunk_log, "device": jax.devices()[0].device_kind, "physics": config.describe(),
         "members": nb or 1, "sharded_over": 1 if sharding is None else len(sharding.mesh.devices.ravel()),
-        "buffer_growths": grown, "n_traces": chunk_fn_traces(chunk_fn),
+        "buffer_growths": grown, "buffer_shrinks": resized, "n_traces": chunk_fn_traces(chunk_fn),
         "output_s": host_s, "steps_s": wall - host_s,
         "program_bytes": memory, "program_bytes_per_member": None if memory is None else memory / (nb or 1),
     }

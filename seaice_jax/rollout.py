@@ -84,6 +84,8 @@ def make_chunk(config: Config, restart: bool = False):
 
     def chunk(state, params, scene, forcing, dt):
         ctx = make_context(config, params, scene, forcing)
+        if config.contact:  # the overflow flags and the buffer needs then cover this chunk
+            state = contact.start_chunk(state)
 
         def one_step(s, _):
             return body(s, ctx, dt), None

@@ -230,7 +230,15 @@ def prepare(config: Config, state, scene):
 def prime(config: Config, state, ctx: Context, dt):
     """The state with ``force`` / ``torque`` evaluated at its configuration (needed once before
     the first velocity-Verlet step, and after a restart).  Bonds are not broken here and the
-    history is not advanced."""
-    f, m, _, _, _ = loads(config, ctx, state.u, state.theta, state.vel, state.omega, state.bond_intact,
-                          state.time, state.extra, dt)
-    return state.replace(force=f, torque=m)
+    history is not advanced; the contact history takes only this evaluation's overflow flags and
+    buffer needs, so that the host can see a buffer too small for the first forces
+    (``contact_buffers.overflowed``) and prime again with larger ones."""
+    f, m, _, extra, _ = loads(config, ctx, state.u, state.theta, state.vel, state.omega, state.bond_intact,
+                              state.time, state.extra, dt)
+    out = state.replace(force=f, torque=m)
+    if "contact" in extra:
+        h, e = state.extra["contact"], extra["contact"]
+        h = h.replace(flags=(h.flags | e.flags).astype(h.flags.dtype), n_near=jnp.maximum(h.n_near, e.n_near),
+                      n_clip=jnp.maximum(h.n_clip, e.n_clip), n_wide=jnp.maximum(h.n_wide, e.n_wide))
+        out = out.replace(extra={**state.extra, "contact": h})
+    return out

@@ -467,6 +467,56 @@ def test_fracturing_run_that_grows_its_buffers_equals_one_sized_large():
     assert broken > 10 and h.narrow_capacity > 1 and h.clip_capacity > 1
     np.testing.assert_array_equal(small.bond_intact, ref.bond_intact)
     np.testing.assert_allclose(small.positions, ref.positions, rtol=0, atol=1e-6)
+    # the large buffers were shrunk to the need after the first chunk (contact_buffers.right_size)
+    hr = ref.final_state.extra["contact"]
+    assert ref.stats["buffer_shrinks"] >= 1 and hr.narrow_capacity < big.contact_narrow_capacity
+    assert hr.narrow_capacity <= contact_buffers.SHRINK_ABOVE * contact_buffers.slot_target(
+        int(hr.n_near), contact._MIN_NARROW) or hr.narrow_capacity == hr.capacity
+
+
+@pytest.mark.slow  # about a minute on 2 CPU cores; test_shrunk_buffers_of_three_floes is the quick one
+def test_shrinking_the_slot_buffers_changes_nothing(monkeypatch):
+    """A fracturing run whose narrow-phase and clip buffers start at 4 x the scene's pair buffer: the
+    driver shrinks them to 1.5 x the need after the first chunk (``right_size``; a recompile).  The
+    run ends where the same run that keeps them large ends: the same bonds broken, positions to
+    1e-9 m (round-off: XLA may fuse the smaller program differently)."""
+    sheet = sj.sheet(10, 6, spacing=2000.0)
+    params = sj.Params(c_min=2e3, c_max=4e3)
+    forcing = sj.Forcing(wind=sj.forcing.constant(60.0, 0.0))
+    base = sj.Config.for_scene(sheet, forcing, fracture=True).replace(frames_per_chunk=1)
+    big = contact.sized_config(base, sheet)
+    c4 = 4 * big.contact_capacity  # every buffer 4 x what the scene needs (the pair buffer too: the
+    big = big.replace(contact_capacity=c4, contact_narrow_capacity=c4, contact_clip_capacity=c4)  # narrow <= pairs)
+    kw = dict(duration=3 * 600.0, output_interval=600.0, progress=False)
+    shrunk = sj.run(sheet, params, forcing, config=big, **kw)
+    monkeypatch.setattr(contact_buffers, "SHRINK_ABOVE", float("inf"))
+    kept = sj.run(sheet, params, forcing, config=big, **kw)
+    hs, hk = shrunk.final_state.extra["contact"], kept.final_state.extra["contact"]
+    assert (shrunk.stats["buffer_shrinks"], kept.stats["buffer_shrinks"]) == (1, 0)
+    assert hk.narrow_capacity == big.contact_narrow_capacity and hs.narrow_capacity < hk.narrow_capacity / 2
+    assert hs.clip_capacity < hk.clip_capacity / 2
+    assert int(np.sum(np.asarray(sheet.bond_active) & ~kept.bond_intact[-1])) > 10
+    np.testing.assert_array_equal(shrunk.bond_intact, kept.bond_intact)
+    np.testing.assert_allclose(shrunk.positions, kept.positions, rtol=0, atol=1e-9)
+
+
+def test_right_size_rule():
+    """Shrink only above 1.5 x the target 1.5 x need + margin; never below the need's target, the
+    clip never above the narrow phase; None when nothing changes."""
+    loose = sj.scene_from_polygons([square(0, 0), square(1500.0, 0)], bonds="none")
+    cfg = contact.sized_config(sj.Config.for_scene(loose, sj.Forcing()), loose)
+    h = contact.init_history(cfg, loose.astype(jnp.float64), jnp.float64)
+    h = h.replace(n_near=jnp.asarray(100, jnp.int32), n_clip=jnp.asarray(40, jnp.int32), n_wide=jnp.asarray(0, jnp.int32))
+    h = dataclasses.replace(h, narrow_capacity=1000, clip_capacity=150, wide_capacity=16)
+    h = dataclasses.replace(h, pair_i=jnp.zeros(5000, jnp.int32))  # a pair capacity of 5000 (h.capacity)
+    st = sj.initial_state(loose, jnp.float64).replace(extra={"contact": h})
+    new = contact_buffers.right_size(cfg, st)
+    t_near = contact_buffers.slot_target(100, contact._MIN_NARROW)
+    assert new.contact_narrow_capacity == t_near == 214
+    assert new.contact_clip_capacity == 150  # 150 <= 1.5 x (60 + 64): kept
+    assert new.contact_wide_capacity == 16
+    h2 = dataclasses.replace(h, narrow_capacity=300)  # 300 <= 1.5 x 214: kept
+    assert contact_buffers.right_size(cfg, st.replace(extra={"contact": h2})) is None
 
 
 @pytest.mark.slow
@@ -563,3 +613,56 @@ def test_slab_clip_equals_the_full_clip_in_a_pressed_pack(monkeypatch):
         np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-9 * max(np.max(np.abs(b)), 1e-300), err_msg=name)
     for name in ("in_use", "i", "j", "ridging", "slipping"):
         np.testing.assert_array_equal(np.asarray(pairs[name]), np.asarray(pairs0[name]), err_msg=name)
+
+
+def test_an_overflow_in_an_early_rebuild_block_is_not_lost():
+    """Three pressed floes flying apart: their contacts exist only at the start of the chunk, in the
+    first of its two broad-phase blocks.  With one narrow-phase slot the overflow happens there and
+    nowhere else; the refresh that starts the second block must keep its flag (and the counts), so
+    that the driver grows the buffer and redoes the chunk -- and the run equals one with room for
+    every pair from the start (before the fix, the flag was cleared and the floes flew apart with
+    one contact force of the three missing)."""
+    overlap_m = 5.0  # pressed (the scene builder allows 1 % of the radius, 5.6 m)
+    floes = [square(x * (A - overlap_m), 0.0) for x in (-1, 0, 1)]
+    scene = sj.scene_from_polygons(floes, bonds="none")
+    vel = np.array([[-0.2, 0.0], [0.0, 0.0], [0.2, 0.0]])
+    base = sj.Config.for_scene(scene, sj.Forcing())
+    dt = 0.5 * contact.stable_dt(sj.Params(), scene, base)
+    # one frame of 2 x 200 steps: the floes are apart (>= 1 m) before the second block starts
+    kw = dict(dt=dt, duration=400 * dt, output_interval=400 * dt, progress=False,
+              state=sj.initial_state(scene, jnp.float64, velocity=vel))
+    cfg = contact.sized_config(base.replace(contact_rebuild_steps=200), scene)
+    ref = sj.run(scene, sj.Params(), sj.Forcing(), config=cfg.replace(contact_narrow_capacity=cfg.contact_capacity), **kw)
+    x = ref.positions[-1][:, 0]
+    assert x[1] - x[0] > A + 1.0 and x[2] - x[1] > A + 1.0  # apart at the end of the chunk
+    small = sj.run(scene, sj.Params(), sj.Forcing(), config=cfg.replace(contact_narrow_capacity=1), **kw)
+    assert small.final_state.extra["contact"].narrow_capacity > 1  # the overflow was seen and the chunk redone
+    np.testing.assert_allclose(small.positions, ref.positions, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(small.velocities, ref.velocities, rtol=0, atol=1e-12)
+
+
+def test_shrunk_buffers_of_three_floes(monkeypatch):
+    """The three pressed floes of the test above with slot buffers of 400 for 2 pairs: shrunk after
+    the first chunk (of two), and the run ends where the run that keeps them ends (bit for bit
+    here, where the clip does the same work in fewer slots)."""
+    floes = [square(x * (A - 5.0), 0.0) for x in (-1, 0, 1)]
+    scene = sj.scene_from_polygons(floes, bonds="none")
+    vel = np.array([[-0.2, 0.0], [0.0, 0.0], [0.2, 0.0]])
+    base = sj.Config.for_scene(scene, sj.Forcing())
+    dt = 0.5 * contact.stable_dt(sj.Params(), scene, base)
+    cfg = contact.sized_config(base.replace(contact_rebuild_steps=100), scene)
+    cfg = cfg.replace(contact_capacity=400, contact_narrow_capacity=400, contact_clip_capacity=400,
+                      contact_wide_capacity=64, frames_per_chunk=1)
+    kw = dict(dt=dt, duration=400 * dt, output_interval=200 * dt, progress=False,
+              state=sj.initial_state(scene, jnp.float64, velocity=vel))
+    shrunk = sj.run(scene, sj.Params(), sj.Forcing(), config=cfg, **kw)
+    monkeypatch.setattr(contact_buffers, "SHRINK_ABOVE", float("inf"))
+    kept = sj.run(scene, sj.Params(), sj.Forcing(), config=cfg, **kw)
+    hs, hk = shrunk.final_state.extra["contact"], kept.final_state.extra["contact"]
+    assert (shrunk.stats["buffer_shrinks"], kept.stats["buffer_shrinks"]) == (1, 0)
+    assert (hs.narrow_capacity, hs.clip_capacity, hs.wide_capacity) == (
+        contact_buffers.slot_target(2, contact._MIN_NARROW), contact_buffers.slot_target(2, contact._MIN_CLIP),
+        contact_buffers.slot_target(0, contact._MIN_WIDE))
+    assert (hk.narrow_capacity, hk.clip_capacity) == (400, 400)
+    np.testing.assert_array_equal(shrunk.positions, kept.positions)
+    np.testing.assert_array_equal(shrunk.velocities, kept.velocities)
