@@ -4,7 +4,7 @@ and where a step's time goes.
     python benchmarks/bench_broken.py [--sizes 2k 10k] [--states channel nares] [--lammps]
         [--repeats 5] [--steps 200] [--spinup-steps 2000] [--dt-fraction 0.5] [--dtype float64]
         [--channel-state RUN.nc] [--nares-state RUN.nc] [--state-frame -1] [--frame-seconds 3600]
-        [--inner 10] [--no-terms] [--out FILE.json] [--table FILE.md] [--write-results]
+        [--inner 10] [--no-terms] [--right-size] [--out FILE.json] [--table FILE.md] [--write-results]
 
 ``--sizes`` and ``--states`` take zero or more names (``--sizes`` alone: no pair workload);
 ``tiny`` (140 particles) is for trying the script out.  Results: a JSON record in
@@ -34,6 +34,10 @@ Workloads (float64 unless ``--dtype float32``):
     bond mask but not the contact history: the first step re-stores the overlap of each broken
     pair as its offset); "not available" without one.  Same dt as the intact state (the estimate
     at the reference configuration, as ``run`` takes it).
+  - ``broken, right-sized`` (``--right-size``, with a checkpoint): the same state with its
+    narrow-phase, clip and full-clip slot buffers shrunk to 1.5 x the need of a warm-up chunk
+    (``contact_buffers.right_size``, as ``run`` does after every chunk); a checkpoint keeps the
+    buffers its run had grown to.
 * ``hex <size>`` (with ``--lammps``) -- the LAMMPS peer's ``in.sheet`` lattice as polygons
   (``bench_engine.hex_sheet`` / ``sheet_model``: body force, linear drag, dt = 0.05 s, 2k and 10k
   as in ``bench_engine``), ``intact`` (bonded) and ``broken`` (same cells, no bonds, spun up as
@@ -368,7 +372,7 @@ def _val(t, name, key="per_step_s"):
 
 # ----------------------------------------------------------------------------- one workload
 def run_workload(label, case, scene, params, forcing, config, args, *, dt=None, state=None, spinup_steps=0,
-                 terms=True, extra=None):
+                 terms=True, extra=None, right_size=False):
     """Time one workload (module docstring); returns its JSON record."""
     import jax
     import jax.numpy as jnp
@@ -436,6 +440,21 @@ def run_workload(label, case, scene, params, forcing, config, args, *, dt=None, 
     # warm-up (and growth, if the start state needs bigger buffers), then the timed calls
     cfg, compiled, st, out, frames, g, c = _chunk_with_growth(cfg, compiled, st, p, sc, f, d_dt)
     grows, regrow_compile_s = grows + g, regrow_compile_s + c
+    if right_size:  # the slot buffers shrunk to the warm-up chunk's need, as `run` does after a chunk
+        from seaice_jax import contact_buffers
+
+        before = {k: getattr(cfg, k) for k in ("contact_narrow_capacity", "contact_clip_capacity",
+                                               "contact_wide_capacity")}
+        smaller = contact_buffers.right_size(cfg, out)
+        rec["right_size"] = {"before": before, "changed": smaller is not None}
+        if smaller is not None:
+            cfg = smaller
+            st = contact_buffers.resize_history(cfg, st, sc)
+            compiled, c = _compile(cfg, st, p, sc, f, d_dt)
+            regrow_compile_s += c
+            cfg, compiled, st, out, frames, g, c = _chunk_with_growth(cfg, compiled, st, p, sc, f, d_dt)
+            grows, regrow_compile_s = grows + g, regrow_compile_s + c
+        rec["right_size"]["after"] = {k: getattr(cfg, k) for k in before}
     ts = []
     for _ in range(repeats):
         t0 = time.perf_counter()
@@ -541,6 +560,10 @@ def suite_state(name, args, records):
         records.append(run_workload(name, "broken", spec.scene, spec.params, spec.forcing,
                                     ck_cfg.replace(precision=args.dtype), args, dt=float(sched["dt"]), state=state,
                                     terms=not args.no_terms, extra=extra))
+        if args.right_size:
+            records.append(run_workload(name, "broken, right-sized", spec.scene, spec.params, spec.forcing,
+                                        ck_cfg.replace(precision=args.dtype), args, dt=float(sched["dt"]),
+                                        state=state, terms=not args.no_terms, extra=extra, right_size=True))
         return
     scene, state = io.read_state(path, frame=args.state_frame, dtype=dtype)
     if (scene.n_particles, scene.n_bonds) != (spec.scene.n_particles, spec.scene.n_bonds):
@@ -740,6 +763,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--frame-seconds", type=float, default=3600.0,
                     help="simulated seconds per output frame, to amortise the host work")
     ap.add_argument("--no-terms", action="store_true", help="skip the per-term split")
+    ap.add_argument("--right-size", action="store_true",
+                    help="also time the broken state of a checkpoint with its slot buffers shrunk to the need "
+                         "(contact_buffers.right_size, as `run` does after each chunk)")
     ap.add_argument("--inner", type=int, default=10, help="per-term split: calls per timed loop (amortises dispatch)")
     ap.add_argument("--out", default=None, help="JSON file (default: out/benchmarks/broken_<platform>.json, or "
                     "benchmarks/results/broken_<platform>.json with --write-results)")
