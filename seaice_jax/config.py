@@ -71,19 +71,22 @@ class Config:
         next rebuild sets an overflow flag; the chunk is then redone with a larger skin.
       contact_narrow_capacity: slots of the per-step narrow phase, which runs only on candidate
         pairs without an intact bond whose bounding circles overlap (0: chosen from the scene,
-        1.5 x the pairs touching at the start + 64; it grows 4x on overflow; at most the pair capacity).
+        1.5 x the pairs touching at the start + 64; at most the pair capacity).
       contact_clip_capacity: slots of the exact polygon clip, which runs only on the narrow-phase
         pairs that an exact separating-axis test (the centre line) cannot prove apart (0: chosen from the
-        scene, 1.5 x those pairs at the reference configuration + 64; it doubles on overflow; at most
+        scene, 1.5 x those pairs at the reference configuration + 64; at most
         the narrow-phase capacity).  The clip runs on the edges that meet each pair's overlap slab
         (``overlap.slab_overlap``, exact).
       contact_wide_capacity: slots of the full clip (all edges), for the clipped pairs whose slab
         meets more than ``overlap.SLAB_EDGES`` edges of a polygon (0: 1.5 x those at the reference
-        configuration + 16; it doubles on overflow; at most the clip capacity).
+        configuration + 16; at most the clip capacity).
       contact_rebuild_steps: steps between two broad-phase rebuilds (a divisor of
         ``steps_per_frame``; 0: every frame).  ``run`` sets it so that a rebuild happens at least
         every 600 s of simulated time.
-      On overflow ``run`` grows these (``contact_buffers.grow``), says so on stderr and redoes the chunk.
+      On overflow anywhere in a chunk ``run`` grows these (``contact_buffers.grow``; the three slot
+      buffers to 1.5 x the need + their margin), says so on stderr and redoes the chunk; after a
+      chunk it shrinks a slot buffer that holds more than 1.5 x that (``contact_buffers.right_size``:
+      every slot costs time at every step).
     """
 
     bonds: bool = True
