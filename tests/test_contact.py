@@ -615,6 +615,16 @@ def test_slab_clip_equals_the_full_clip_in_a_pressed_pack(monkeypatch):
         np.testing.assert_array_equal(np.asarray(pairs[name]), np.asarray(pairs0[name]), err_msg=name)
 
 
+def _three_pressed_floes():
+    """Three 1 km squares in a row, each pressed 5 m into the next (the scene builder allows 1 % of
+    the radius, 5.6 m), the outer two moving apart at 0.2 m/s: (scene, velocities, Config, dt)."""
+    floes = [square(x * (A - 5.0), 0.0) for x in (-1, 0, 1)]
+    scene = sj.scene_from_polygons(floes, bonds="none")
+    vel = np.array([[-0.2, 0.0], [0.0, 0.0], [0.2, 0.0]])
+    base = sj.Config.for_scene(scene, sj.Forcing())
+    return scene, vel, base, 0.5 * contact.stable_dt(sj.Params(), scene, base)
+
+
 def test_an_overflow_in_an_early_rebuild_block_is_not_lost():
     """Three pressed floes flying apart: their contacts exist only at the start of the chunk, in the
     first of its two broad-phase blocks.  With one narrow-phase slot the overflow happens there and
@@ -622,12 +632,7 @@ def test_an_overflow_in_an_early_rebuild_block_is_not_lost():
     that the driver grows the buffer and redoes the chunk -- and the run equals one with room for
     every pair from the start (before the fix, the flag was cleared and the floes flew apart with
     one contact force of the three missing)."""
-    overlap_m = 5.0  # pressed (the scene builder allows 1 % of the radius, 5.6 m)
-    floes = [square(x * (A - overlap_m), 0.0) for x in (-1, 0, 1)]
-    scene = sj.scene_from_polygons(floes, bonds="none")
-    vel = np.array([[-0.2, 0.0], [0.0, 0.0], [0.2, 0.0]])
-    base = sj.Config.for_scene(scene, sj.Forcing())
-    dt = 0.5 * contact.stable_dt(sj.Params(), scene, base)
+    scene, vel, base, dt = _three_pressed_floes()
     # one frame of 2 x 200 steps: the floes are apart (>= 1 m) before the second block starts
     kw = dict(dt=dt, duration=400 * dt, output_interval=400 * dt, progress=False,
               state=sj.initial_state(scene, jnp.float64, velocity=vel))
@@ -645,11 +650,7 @@ def test_shrunk_buffers_of_three_floes(monkeypatch):
     """The three pressed floes of the test above with slot buffers of 400 for 2 pairs: shrunk after
     the first chunk (of two), and the run ends where the run that keeps them ends (bit for bit
     here, where the clip does the same work in fewer slots)."""
-    floes = [square(x * (A - 5.0), 0.0) for x in (-1, 0, 1)]
-    scene = sj.scene_from_polygons(floes, bonds="none")
-    vel = np.array([[-0.2, 0.0], [0.0, 0.0], [0.2, 0.0]])
-    base = sj.Config.for_scene(scene, sj.Forcing())
-    dt = 0.5 * contact.stable_dt(sj.Params(), scene, base)
+    scene, vel, base, dt = _three_pressed_floes()
     cfg = contact.sized_config(base.replace(contact_rebuild_steps=100), scene)
     cfg = cfg.replace(contact_capacity=400, contact_narrow_capacity=400, contact_clip_capacity=400,
                       contact_wide_capacity=64, frames_per_chunk=1)
