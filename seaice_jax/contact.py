@@ -10,10 +10,10 @@ West et al. (2022) section 3.3 and Table 1 (``k_np``, ``k_r``, ``mu_r``, ``zeta_
   only the narrow phase (:mod:`seaice_jax.overlap`): overlap area ``A``, centroid ``p``, contact
   normal ``n`` (from A = particle ``i`` into B = particle ``j``) and contact length ``L_c``, plus
   the exact rate ``dA/dt`` for the rigid motion of both particles.  Before the clip, an exact
-  separating-axis test along the centre line (``overlap.separated_on_axis``, ``O(V + W)``) rejects
+  separating-axis test along the centre line (``overlap.slab_edges``, ``O(V + W)``) rejects
   the pairs that are provably apart (second neighbours in a bonded sheet, floes across a lead);
-  the rest are clipped on the edges that meet the pair's overlap slab along the centre line
-  (``overlap.slab_overlap``: at most ``overlap.SLAB_EDGES`` per polygon, the same overlap from a
+  the rest are clipped on the edges that meet the pair's overlap slab along the centre line (the
+  same pass lists them, and the clip reuses that list; ``overlap.slab_overlap``: at most ``overlap.SLAB_EDGES`` per polygon, the same overlap from a
   ``k x k`` table instead of ``V x W``) in ``clip_capacity`` slots (``FLAG_CLIP`` if more), or, the
   few with more slab edges, on all edges in ``wide_capacity`` slots (``FLAG_WIDE``); a rejected pair
   gets the empty overlap, exactly what the clip returns for it;
@@ -116,7 +116,7 @@ from .config import scene_needs_contact  # noqa: F401  (re-exported: the contact
 from .errors import CapacityError, ConfigError
 from .geometry import cross2, perp, rotate
 from .integrator import critical_h
-from .overlap import SLAB_EDGES, pairwise_overlap, separated_on_axis, slab_overlap, slab_test
+from .overlap import SLAB_EDGES, pairwise_overlap, separated_on_axis, slab_edges, slab_overlap, slab_test
 
 # the broad phase compiled once per shape (called eagerly on the host, inlined under a trace)
 _candidate_pairs = jax.jit(partition.candidate_pairs, static_argnames=("capacity", "scan_capacity"))
@@ -438,7 +438,8 @@ def _clipped_overlap(h, in_use, va, vb, d):
     edges (``h.wide_capacity`` slots).  A rejected pair gets the empty overlap (all zeros, exactly
     what the clip returns for it).  Returns ``(Overlap [K], n_clip, n_wide)``."""
     k = in_use.shape[0]
-    separated, count_a, count_b = slab_test(va, vb, d)
+    separated, keep_a, keep_b, size = slab_edges(va, vb, d)  # once per slot; the clip reuses them
+    count_a, count_b = jnp.sum(keep_a, axis=1, dtype=jnp.int32), jnp.sum(keep_b, axis=1, dtype=jnp.int32)
     maybe = in_use & ~separated
     wide = maybe & (jnp.maximum(count_a, count_b) > SLAB_EDGES)
 
@@ -448,7 +449,7 @@ def _clipped_overlap(h, in_use, va, vb, d):
         return sel, jnp.minimum(sel, k - 1), csum[-1]
 
     sel, q, n_clip = compact(maybe & ~wide, h.clip_capacity)
-    ov = slab_overlap(va[q], vb[q], d[q], jnp.zeros_like(d[q]), d[q])
+    ov = slab_overlap(va[q], vb[q], d[q], jnp.zeros_like(d[q]), d[q], keep=(keep_a[q], keep_b[q], size[q]))
     sel_w, q_w, n_wide = compact(wide, h.wide_capacity)
     ov_w = pairwise_overlap(va[q_w], vb[q_w], jnp.zeros_like(d[q_w]), d[q_w])
 

@@ -329,9 +329,12 @@ SLAB_EPS = 64.0
 SLAB_EDGES = 4
 
 
-def _slab_keep(va, vb, axis):
-    """``(separated [P], keep_a [P, V], keep_b [P, W])``: the separating-axis test along ``axis``
-    and, per polygon, its non-degenerate edges that meet the overlap slab (see :func:`slab_test`)."""
+def slab_edges(va, vb, axis):
+    """``(separated [P], keep_a [P, V], keep_b [P, W], s [P])``: the separating-axis test along
+    ``axis``, per polygon its non-degenerate edges that meet the overlap slab (see :func:`slab_test`),
+    and the pair's frame size ``s`` [m] (:func:`_frame_size`).  The contact term computes these once
+    per narrow-phase slot and hands those of the clipped pairs to :func:`slab_overlap` (``keep``),
+    which would otherwise compute them again."""
     sg = jax.lax.stop_gradient
     va, vb, axis = sg(va), sg(vb), sg(axis)
     n, _ = safe.unit(axis)
@@ -349,7 +352,7 @@ def _slab_keep(va, vb, axis):
     real_b = jnp.sum((jnp.roll(vb, -1, axis=1) - vb) ** 2, axis=-1) > 0
     keep_a = real_a & (jnp.maximum(pa, jnp.roll(pa, -1, axis=1)) >= b_lo[:, None] - margin)
     keep_b = real_b & (jnp.minimum(pb, jnp.roll(pb, -1, axis=1)) <= a_hi[:, None] + margin)
-    return separated, keep_a, keep_b
+    return separated, keep_a, keep_b, s
 
 
 def slab_test(va, vb, axis):
@@ -368,7 +371,7 @@ def slab_test(va, vb, axis):
       ``(separated [P] bool, count_a [P] int32, count_b [P] int32)``: the counts of A's and B's edges
       that meet the slab (with a margin of ``SLAB_EPS x eps x s``).
     """
-    separated, keep_a, keep_b = _slab_keep(va, vb, axis)
+    separated, keep_a, keep_b, _ = slab_edges(va, vb, axis)
     return separated, jnp.sum(keep_a, axis=1, dtype=jnp.int32), jnp.sum(keep_b, axis=1, dtype=jnp.int32)
 
 
@@ -382,7 +385,7 @@ def _listed_edges(v, keep, k):
     return start, jnp.where(jnp.any(hit, axis=1)[:, None], jnp.roll(v, -1, axis=0)[idx], start)
 
 
-def slab_overlap(va, vb, axis, ca=None, cb=None, k: int = SLAB_EDGES) -> Overlap:
+def slab_overlap(va, vb, axis, ca=None, cb=None, k: int = SLAB_EDGES, keep=None) -> Overlap:
     """:func:`pairwise_overlap` of pairs whose slab along ``axis`` meets at most ``k`` edges of each
     polygon (:func:`slab_test`): the same overlap from ``k x k`` tables instead of ``V x W``.
 
@@ -390,16 +393,18 @@ def slab_overlap(va, vb, axis, ca=None, cb=None, k: int = SLAB_EDGES) -> Overlap
       va ``[P, V, 2]``, vb ``[P, W, 2]`` m; axis ``[P, 2]`` (the centre line, A to B);
       ca, cb ``[P, 2]`` m rotation centres (default zeros); k: edges listed per polygon.  A pair with
       more slab edges than ``k`` would lose some: the caller routes those to :func:`pairwise_overlap`.
+      keep: ``(keep_a [P, V], keep_b [P, W], s [P])`` from :func:`slab_edges` of the same pairs,
+        if the caller has them (the default computes them: the same values).
     """
     if ca is None:
         ca = jnp.zeros(va.shape[:1] + (2,), va.dtype)
     if cb is None:
         cb = jnp.zeros(vb.shape[:1] + (2,), vb.dtype)
-    _, keep_a, keep_b = _slab_keep(va, vb, axis)
+    keep_a, keep_b, size = slab_edges(va, vb, axis)[1:] if keep is None else keep
 
-    def one(va, vb, keep_a, keep_b, ca, cb):
+    def one(va, vb, keep_a, keep_b, size, ca, cb):
         a0, a1 = _listed_edges(va, keep_a, k)
         b0, b1 = _listed_edges(vb, keep_b, k)
-        return _overlap_of_edges(a0, a1, b0, b1, _frame_size(va, vb), ca, cb)
+        return _overlap_of_edges(a0, a1, b0, b1, size, ca, cb)
 
-    return jax.vmap(one)(va, vb, keep_a, keep_b, ca, cb)
+    return jax.vmap(one)(va, vb, keep_a, keep_b, size, ca, cb)

@@ -457,7 +457,11 @@ def test_fracturing_run_that_grows_its_buffers_equals_one_sized_large():
     base = sj.Config.for_scene(sheet, forcing, fracture=True).replace(frames_per_chunk=1)
     kw = dict(duration=4 * 600.0, output_interval=600.0, progress=False)
     big = contact.sized_config(base, sheet)
-    big = big.replace(contact_narrow_capacity=big.contact_capacity, contact_clip_capacity=big.contact_capacity)
+    # large = 4x the sized pair buffer (1,200 slots): the sized one (300) is already below 1.5 x the
+    # slot target of this breaking sheet's need (151 near pairs -> 291), so slots "as many as the
+    # pairs" would never be shrunk and the right-size check below could not fail or pass
+    large = 4 * big.contact_capacity
+    big = big.replace(contact_capacity=large, contact_narrow_capacity=large, contact_clip_capacity=large)
     ref = sj.run(sheet, params, forcing, config=big, **kw)
     small = sj.run(sheet, params, forcing, config=base.replace(contact_narrow_capacity=1, contact_clip_capacity=1,
                                                                contact_wide_capacity=1), **kw)
@@ -555,13 +559,13 @@ def test_separating_axis_rejection_changes_nothing(monkeypatch):
         return contact.pair_loads(cfg, ctx, s.u, s.theta, s.vel, s.omega, s.bond_intact, s.extra["contact"], 0.25)
 
     pairs, h1 = jax.jit(lambda s: loads(s))(st)
-    real_test = contact.slab_test
+    real_test = contact.slab_edges
 
     def never_separated(va, vb, axis):
-        sep, count_a, count_b = real_test(va, vb, axis)
-        return jnp.zeros_like(sep), count_a, count_b
+        sep, keep_a, keep_b, size = real_test(va, vb, axis)
+        return jnp.zeros_like(sep), keep_a, keep_b, size
 
-    monkeypatch.setattr(contact, "slab_test", never_separated)
+    monkeypatch.setattr(contact, "slab_edges", never_separated)
     pairs0, h0 = jax.jit(lambda s: loads(s))(st)  # a new function: traced again, with the patch
     rejected = int(h1.n_near) - int(h1.n_clip) - int(h1.n_wide)
     touching = int(np.sum(np.asarray(pairs["f_n"]) > 0))
