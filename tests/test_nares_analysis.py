@@ -327,3 +327,33 @@ def test_range_figures_from_two_ranges(tmp_path):
     (snap_weak, fit_weak), (_, fit_mid) = fits
     assert fit_weak["areas_single"].size == st["single_particle_floes"]
     assert fit_weak["areas_single"].size > fit_mid["areas_single"].size  # more bonds broken, more singles
+
+
+def test_resolution_check_compares_the_two_runs_at_shared_hours(tmp_path):
+    """The 12,753-particle run's progress against the 8,691-particle one: the hours both have
+    (every third), the reference's broken fraction from its per-hour summary over its bond count
+    (taken from its frame table), the floe-table fields only where that table has the hour, and the
+    first hour with a broken bond in each (the reference's counted only up to the new run's end)."""
+    import json
+
+    def frame(h, broken, fraction=None, **kw):
+        return {"time_h": float(h), "broken_bonds": broken, "floes": 1 + broken, **(
+            {} if fraction is None else {"broken_fraction": fraction, "single_particle_floes": broken,
+                                         "largest_floe_area_km2": 100.0 - h, "exported_mass_kg": 0.0}), **kw}
+
+    res, ref = tmp_path / "res", tmp_path / "ref"
+    res.mkdir(), ref.mkdir()
+    (res / "nares_frames.json").write_text(json.dumps({"frames": [
+        frame(h, 0 if h < 4 else 20 * h, 0.0 if h < 4 else 20 * h / 2000) for h in range(8)]}))
+    (ref / "nares_frames.json").write_text(json.dumps({"frames": [frame(6, 10, 0.01), frame(9, 30, 0.03)]}))
+    summary = tmp_path / "summary.json"
+    summary.write_text(json.dumps({"frames": [frame(h, 0 if h < 5 else 10 * (h - 5)) for h in range(12)]}))
+    r = paper_checks.resolution_check(res_dir=res, ref_dir=ref, ref_summary=summary)
+    assert r["run"] == "in progress" and r["to_h"] == 7.0
+    assert r["first_break_h"] == {"12753": 4.0, "8691": 6.0}  # the summary's 5 h frame has 0 broken bonds
+    assert [a["time_h"] for a in r["at"]] == [3.0, 6.0]
+    six = r["at"][1]
+    assert six["12753"]["broken_fraction"] == pytest.approx(120 / 2000)
+    assert six["8691"]["broken_fraction"] == pytest.approx(10 / 1000)  # 1,000 bonds: 10 broken = 0.01
+    assert "exported_mass_kg" in six["8691"] and "exported_mass_kg" not in r["at"][0]["8691"]
+    assert paper_checks.resolution_check(res_dir=tmp_path / "none")["run"] is False

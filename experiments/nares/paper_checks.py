@@ -308,18 +308,59 @@ def evaluate(snapshot_dirs) -> dict:
                            "min_exit_floes": MIN_EXIT_FLOES, "mouth_m": MOUTH_M, "inlets_km": INLETS},
             "runs": runs,
             "cohesion": cohesion_comparison(runs, tables),
-            "resolution_check": RESOLUTION_CHECK}
+            "resolution_check": resolution_check()}
 
 
-#: the paper's 12,753-particle check: not run; what it would cost, measured on 2026-12-23 (this 2-core CPU)
+#: the paper's 12,753-particle check: what it costs, measured on 2026-12-23 (this 2-core CPU); started
+#: on 2026-12-24 (resolution.toml), its progress is added by resolution_check from the committed table
 RESOLUTION_CHECK = {
     "particles": 12753, "run": False,
     "scene": "seaice-jax init --scene nares --particles 13460: 12,741 ice + 712 boundary particles, 38,777 bonds",
     "measured": {"dt_s": 0.293, "dt_estimate_s": 0.4231, "intact_steps_per_s": 102.6,
                  "reference_9280_cells": {"dt_s": 0.347, "intact_steps_per_s": 137.5}},
-    "why": "not run: per simulated hour it costs 1.59x the 8,691-particle run (1.34x per step, a 1.18x smaller dt, "
-           "measured intact over 0.25 h), about 11-16 h of this CPU alone for 72 h (the 8,691-particle run: 7-10 h "
-           "alone, 15.6 h as run); it needs a GPU or sessions of its own"}
+    "config": "experiments/nares/resolution.toml",
+    "cost": "per simulated hour it costs 1.59x the 8,691-particle run (1.34x per step, a 1.18x smaller dt, "
+            "measured intact over 0.25 h), about 11-16 h of this CPU alone for 72 h (the 8,691-particle run: 7-10 h "
+            "alone, 15.6 h as run); started on 2026-12-24 on one core beside the ensemble on the other"}
+
+
+RESOLUTION_DIR = HERE / "snapshots_res12753"  # the frame table (and snapshots) of resolution.toml
+
+
+def resolution_check(res_dir=RESOLUTION_DIR, ref_dir=HERE / "snapshots", ref_summary=HERE / "nares_run_summary.json") -> dict:
+    """:data:`RESOLUTION_CHECK`, and where the run of ``resolution.toml`` has a committed frame
+    table, its progress against the 8,691-particle run of the same cohesion range (40-56 kPa) at
+    every third hour both have: broken bond fraction and floes (the reference's per-hour summary,
+    ``nares_run_summary.json``, which has every hour), and from 22 h on, where the reference's frame
+    table starts, its single particles, largest floe and exported mass; and the first hour with a
+    broken bond in each."""
+    out = dict(RESOLUTION_CHECK)
+    path = Path(res_dir) / "nares_frames.json"
+    if not path.is_file():
+        return out
+    res = {round(r["time_h"], 3): r for r in json.loads(path.read_text())["frames"]}
+    summ = {round(r["time_h"], 3): r for r in json.loads(Path(ref_summary).read_text())["frames"]}
+    table = {round(r["time_h"], 3): r for r in json.loads((Path(ref_dir) / "nares_frames.json").read_text())["frames"]}
+    n_bonds = next(r["broken_bonds"] / r["broken_fraction"] for r in table.values() if r["broken_bonds"] > 0)
+    to_h = max(res)
+
+    def first_break(t):
+        hours = [h for h, r in sorted(t.items()) if r["broken_bonds"] > 0 and h <= to_h]
+        return hours[0] if hours else None
+
+    def ref_at(h):
+        r = {"broken_fraction": summ[h]["broken_bonds"] / n_bonds, "floes": summ[h]["floes"]}
+        if h in table:
+            r.update({k: table[h][k] for k in ("single_particle_floes", "largest_floe_area_km2", "exported_mass_kg")})
+        return r
+
+    keys = ("broken_fraction", "floes", "single_particle_floes", "largest_floe_area_km2", "exported_mass_kg")
+    out.update({"run": "in progress" if to_h < 72.0 - 1e-6 else True, "to_h": to_h,
+                "table": _rel(path), "reference": [_rel(ref_summary), _rel(Path(ref_dir) / "nares_frames.json")],
+                "first_break_h": {"12753": first_break(res), "8691": first_break(summ)},
+                "at": [{"time_h": h, "12753": {k: res[h][k] for k in keys}, "8691": ref_at(h)}
+                       for h in sorted(res) if h in summ and h > 0 and float(h).is_integer() and h % 3 == 0]})
+    return out
 
 
 def draw(scene, snap, checks, path):
