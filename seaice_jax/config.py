@@ -85,8 +85,10 @@ class Config:
         every 600 s of simulated time.
       On overflow anywhere in a chunk ``run`` grows these (``contact_buffers.grow``; the three slot
       buffers to 1.5 x the need + their margin), says so on stderr and redoes the chunk; after a
-      chunk it shrinks a slot buffer that holds more than 1.5 x that (``contact_buffers.right_size``:
-      every slot costs time at every step).
+      chunk it grows any buffer whose need came above 0.8 of it (the skin: above 0.8 of the
+      displacement that trips it; ``contact_buffers.ahead``: a recompile instead of a redone chunk)
+      and otherwise, unless the chunk was just redone after a growth, shrinks a slot buffer that holds
+      more than 1.5 x that (``contact_buffers.right_size``: every slot costs time at every step).
     """
 
     bonds: bool = True

@@ -53,7 +53,11 @@ def grow(config, state):
       CapacityError: if the grid itself is too large (particles spread over more than 2^31 cells).
     """
     h = _history(state)
-    flags = int(np.bitwise_or.reduce(np.asarray(h.flags).ravel()))
+    return _grown(config, h, int(np.bitwise_or.reduce(np.asarray(h.flags).ravel())), "exceeded")
+
+
+def _grown(config, h, flags, what):
+    """:func:`grow`'s sizes for the buffers named by ``flags`` (``partition.FLAG_*`` bits)."""
     if flags & partition.FLAG_GRID:
         raise CapacityError(
             "contact broad phase: the particles are spread over more than 2^31 grid cells (cell size "
@@ -89,7 +93,7 @@ def grow(config, state):
     if flags & partition.FLAG_WIDE:
         new_wide = max(wide + 1, slot_target(n_wide, _MIN_WIDE))
     new_wide = min(new_wide, new_clip)
-    print(f"seaice_jax: contact: {describe_flags(flags)} exceeded -> pair capacity {cap} -> {new_cap}, "
+    print(f"seaice_jax: contact: {describe_flags(flags)} {what} -> pair capacity {cap} -> {new_cap}, "
           f"scan capacity {scan} -> {new_scan}, narrow-phase capacity {narrow} -> {new_narrow}, "
           f"clip capacity {clip} -> {new_clip}, full-clip capacity {wide} -> {new_wide}, "
           f"skin {skin:.4g} -> {new_skin:.4g} m", file=sys.stderr)
@@ -106,6 +110,43 @@ def slot_target(need: int, margin: int) -> int:
 
 #: a slot buffer larger than this times :func:`slot_target` of its chunk's need is shrunk to it
 SHRINK_ABOVE = 1.5
+
+#: a buffer whose chunk needed more than this fraction of it (the skin: of the displacement that
+#: trips it, half the skin) is grown after that chunk, before it overflows (:func:`ahead`)
+AHEAD_FRACTION = 0.8
+
+
+def ahead(config, state, fraction: float = AHEAD_FRACTION):
+    """Host, after a chunk that did not overflow: a Config with the contact buffers that came
+    within ``fraction`` of overflowing grown as :func:`grow` grows them after an overflow, or None.
+
+    A growth after an overflow costs a recompile and the whole chunk again (on the Nares ice after
+    break-up, one hourly chunk: 450-860 s of this 2-core CPU, and the needs rise with the broken
+    ice, so the runs of ``experiments/nares`` overflowed 9 times in 42 h); growing ahead costs the
+    recompile only.  Needs are the most at one step of the chunk over the members of an ensemble.
+    """
+    h = _history(state)
+    if h is None:
+        return None
+    top = lambda x: float(np.max(np.asarray(x)))  # noqa: E731
+    near = 0
+    for bit, need, cap in ((partition.FLAG_PAIRS, h.n_pairs, h.capacity),
+                           (partition.FLAG_SCAN, h.n_scan, h.scan_capacity),
+                           (partition.FLAG_NARROW, h.n_near, h.narrow_capacity),
+                           (partition.FLAG_CLIP, h.n_clip, h.clip_capacity),
+                           (partition.FLAG_WIDE, h.n_wide, h.wide_capacity)):
+        if top(need) > fraction * cap:
+            near |= bit
+    if top(h.max_dev) > fraction * 0.5 * top(h.skin):
+        near |= partition.FLAG_SKIN
+    if not near:
+        return None
+    new = _grown(config, h, near, f"above {fraction:g} of its room")
+    keys = ("contact_capacity", "contact_scan_capacity", "contact_narrow_capacity", "contact_clip_capacity",
+            "contact_wide_capacity")
+    same = all(int(getattr(new, k)) == int(c) for k, c in zip(keys, (h.capacity, h.scan_capacity, h.narrow_capacity,
+                                                                       h.clip_capacity, h.wide_capacity)))
+    return None if same and float(new.contact_skin) == top(h.skin) else new
 
 
 def right_size(config, state):

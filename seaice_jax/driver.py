@@ -496,7 +496,7 @@ def drive(plan: Plan, scene: Scene, params: Sequence[Params], forcing: Forcing, 
     bar = _progress(show, t_end, n_active, t_start=t_start)
     real_bonds = np.asarray(scene_np.bond_active)
     t_run0 = t_ckpt = _time.perf_counter()
-    steps_done, grown, resized, stopped_early = 0, 0, 0, False
+    steps_done, grown, grown_ahead, resized, stopped_early = 0, 0, 0, 0, False
     host_s = 0.0  # wall seconds on the host after the chunks: frames fetched, floes labelled, output written
     good_state = state  # the last state that finished a chunk without diverging
     chunk_log = []  # per chunk: simulated time, wall seconds since the start, steps, broken bonds
@@ -504,7 +504,7 @@ def drive(plan: Plan, scene: Scene, params: Sequence[Params], forcing: Forcing, 
     try:
         with _Interrupts(say) as irq:
             for _ in range(plan.n_chunks):
-                saved = state
+                saved, grown_before = state, grown
                 state, frames = compiled(state, d_params, d_scene, d_forcing, d_dt)
                 h_state = _fetch(state) if multi else state  # what the host reads of the state
                 while config.contact and contact_buffers.overflowed(h_state):
@@ -540,13 +540,20 @@ def drive(plan: Plan, scene: Scene, params: Sequence[Params], forcing: Forcing, 
                                       kept if keep_frames else [kept[0], {k: v[-1:] for k, v in last.items()}],
                                       params, config, writer)
                 steps_done += config.frames_per_chunk * config.steps_per_frame
-                smaller = contact_buffers.right_size(config, h_state) if config.contact else None
-                if smaller is not None:  # slot buffers far above this chunk's need: shrink, recompile
-                    config = smaller
+                # after the chunk: buffers near overflow grow now (a recompile, not a redone chunk);
+                # slot buffers far above the need shrink, but not right after a growth (the need of a
+                # breaking pack rises: shrinking then grew again in the next chunk, a redo each time)
+                resize = contact_buffers.ahead(config, h_state) if config.contact else None
+                if resize is not None:
+                    grown_ahead += 1
+                elif config.contact and grown_before == grown:
+                    resize = contact_buffers.right_size(config, h_state)
+                    resized += resize is not None
+                if resize is not None:
+                    config = resize
                     h_state = contact_buffers.resize_history(config, h_state, host_scene)
                     state = place(h_state) if multi else h_state
                     compiled, chunk_fn = compile_chunk(config, state)
-                    resized += 1
                 good_state = h_state
                 t_h0 = _time.perf_counter()
                 if writer is not None:
@@ -586,7 +593,7 @@ def drive(plan: Plan, scene: Scene, params: Sequence[Params], forcing: Forcing, 
         "n_particles": scene.n_active, "n_bonds": scene.n_active_bonds, "precision": config.precision,
         "chunks": chunk_log, "device": jax.devices()[0].device_kind, "physics": config.describe(),
         "members": nb or 1, "sharded_over": 1 if sharding is None else len(sharding.mesh.devices.ravel()),
-        "buffer_growths": grown, "buffer_shrinks": resized, "n_traces": chunk_fn_traces(chunk_fn),
+        "buffer_growths": grown, "buffer_growths_ahead": grown_ahead, "buffer_shrinks": resized, "n_traces": chunk_fn_traces(chunk_fn),
         "output_s": host_s, "steps_s": wall - host_s,
         "program_bytes": memory, "program_bytes_per_member": None if memory is None else memory / (nb or 1),
     }

@@ -523,6 +523,33 @@ def test_right_size_rule():
     assert contact_buffers.right_size(cfg, st.replace(extra={"contact": h2})) is None
 
 
+def test_ahead_grows_a_buffer_close_to_overflowing():
+    """After a chunk that came within 0.8 of a buffer (or of the displacement that trips the skin),
+    ``ahead`` grows it as ``grow`` would after an overflow -- slot buffers to 1.5 x need + margin,
+    the skin to 3 x the displacement -- and leaves the others; None when every buffer has room."""
+    loose = sj.scene_from_polygons([square(0, 0), square(1500.0, 0)], bonds="none")
+    cfg = contact.sized_config(sj.Config.for_scene(loose, sj.Forcing()), loose)
+    h = contact.init_history(cfg, loose.astype(jnp.float64), jnp.float64)
+    h = dataclasses.replace(h, pair_i=jnp.zeros(5000, jnp.int32), scan_capacity=50000,  # pair capacity 5000
+                            narrow_capacity=1000, clip_capacity=500, wide_capacity=16)
+    i32 = lambda n: jnp.asarray(n, jnp.int32)  # noqa: E731
+    roomy = h.replace(n_pairs=i32(3000), n_scan=i32(30000), n_near=i32(700), n_clip=i32(300), n_wide=i32(5),
+                      max_dev=0.3 * 0.5 * h.skin)
+    st = sj.initial_state(loose, jnp.float64)
+    with_h = lambda hh: st.replace(extra={"contact": hh})  # noqa: E731
+    assert contact_buffers.ahead(cfg, with_h(roomy)) is None  # 0.6-0.7 of every buffer: room left
+    new = contact_buffers.ahead(cfg, with_h(roomy.replace(n_near=i32(801))))  # above 0.8 x 1000
+    assert new.contact_narrow_capacity == contact_buffers.slot_target(801, contact._MIN_NARROW) == 1266
+    assert (new.contact_capacity, new.contact_clip_capacity, new.contact_wide_capacity) == (5000, 500, 16)
+    assert new.contact_skin == pytest.approx(float(h.skin))
+    new = contact_buffers.ahead(cfg, with_h(roomy.replace(max_dev=0.45 * h.skin)))  # 0.9 of the trip point
+    assert new.contact_skin == pytest.approx(max(1.25, 3 * 0.45) * float(h.skin))
+    assert new.contact_capacity > 5000  # the candidate buffers scale with the cell area
+    # a narrow phase already as large as the pair buffer cannot grow alone: nothing to do
+    full = dataclasses.replace(roomy, narrow_capacity=5000, clip_capacity=500).replace(n_near=i32(4500))
+    assert contact_buffers.ahead(cfg, with_h(full)) is None
+
+
 @pytest.mark.slow
 def test_stable_dt_is_stable():
     """A run at 0.9 x contact.stable_dt stays bounded (a fast collision of free floes, zeta_r = 0)."""
