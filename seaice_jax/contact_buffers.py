@@ -56,8 +56,11 @@ def grow(config, state):
     return _grown(config, h, int(np.bitwise_or.reduce(np.asarray(h.flags).ravel())), "exceeded")
 
 
-def _grown(config, h, flags, what):
-    """:func:`grow`'s sizes for the buffers named by ``flags`` (``partition.FLAG_*`` bits)."""
+def _grown(config, h, flags, what, double=True):
+    """:func:`grow`'s sizes for the buffers named by ``flags`` (``partition.FLAG_*`` bits).  With
+    ``double=False`` (:func:`ahead`: nothing overflowed, so the need is known) the pair and scan
+    buffers grow to 1.5 x their need instead of at least doubling: every candidate pair costs a
+    little at every step (the per-step prefilter runs over all of them)."""
     if flags & partition.FLAG_GRID:
         raise CapacityError(
             "contact broad phase: the particles are spread over more than 2^31 grid cells (cell size "
@@ -72,11 +75,12 @@ def _grown(config, h, flags, what):
     clip, wide = h.clip_capacity, h.wide_capacity
     r = float(np.max(np.asarray(h.radius_typ)))
     new_cap, new_scan, new_narrow, new_skin = cap, scan, narrow, skin
+    at_least = 2 if double else 1
     if flags & partition.FLAG_SCAN:
-        new_scan = max(2 * scan, int(math.ceil(1.5 * n_scan)))
+        new_scan = max(at_least * scan, int(math.ceil(1.5 * n_scan)))
         new_cap = max(new_cap, int(math.ceil(1.5 * n_pairs * n_scan / max(scan, 1))))
     if flags & partition.FLAG_PAIRS:
-        new_cap = max(new_cap, 2 * cap, int(math.ceil(1.5 * n_pairs)))
+        new_cap = max(new_cap, at_least * cap, int(math.ceil(1.5 * n_pairs)))
     if flags & partition.FLAG_SKIN:
         max_dev = float(np.max(np.asarray(h.max_dev)))
         new_skin = max(1.25 * skin, 3.0 * max_dev)
@@ -141,7 +145,7 @@ def ahead(config, state, fraction: float = AHEAD_FRACTION):
         near |= partition.FLAG_SKIN
     if not near:
         return None
-    new = _grown(config, h, near, f"above {fraction:g} of its room")
+    new = _grown(config, h, near, f"above {fraction:g} of its room", double=False)
     keys = ("contact_capacity", "contact_scan_capacity", "contact_narrow_capacity", "contact_clip_capacity",
             "contact_wide_capacity")
     same = all(int(getattr(new, k)) == int(c) for k, c in zip(keys, (h.capacity, h.scan_capacity, h.narrow_capacity,

@@ -545,6 +545,8 @@ def test_ahead_grows_a_buffer_close_to_overflowing():
     new = contact_buffers.ahead(cfg, with_h(roomy.replace(max_dev=0.45 * h.skin)))  # 0.9 of the trip point
     assert new.contact_skin == pytest.approx(max(1.25, 3 * 0.45) * float(h.skin))
     assert new.contact_capacity > 5000  # the candidate buffers scale with the cell area
+    new = contact_buffers.ahead(cfg, with_h(roomy.replace(n_pairs=i32(4100))))  # 0.82 of 5000 pairs
+    assert new.contact_capacity == 6150  # 1.5 x the need, not 2 x the capacity as after an overflow
     # a narrow phase already as large as the pair buffer cannot grow alone: nothing to do
     full = dataclasses.replace(roomy, narrow_capacity=5000, clip_capacity=500).replace(n_near=i32(4500))
     assert contact_buffers.ahead(cfg, with_h(full)) is None
