@@ -13,10 +13,11 @@ West et al. (2022) section 3.3 and Table 1 (``k_np``, ``k_r``, ``mu_r``, ``zeta_
   separating-axis test along the centre line (``overlap.slab_edges``, ``O(V + W)``) rejects
   the pairs that are provably apart (second neighbours in a bonded sheet, floes across a lead);
   the rest are clipped on the edges that meet the pair's overlap slab along the centre line (the
-  same pass lists them, and the clip reuses that list; ``overlap.slab_overlap``: at most ``overlap.SLAB_EDGES`` per polygon, the same overlap from a
-  ``k x k`` table instead of ``V x W``) in ``clip_capacity`` slots (``FLAG_CLIP`` if more), or, the
-  few with more slab edges, on all edges in ``wide_capacity`` slots (``FLAG_WIDE``); a rejected pair
-  gets the empty overlap, exactly what the clip returns for it;
+  same pass lists them, and the clip reuses that list; ``overlap.slab_overlap``: at most
+  ``overlap.SLAB_EDGES`` per polygon, the same overlap from a ``k x k`` table instead of ``V x W``)
+  in ``clip_capacity`` slots (``FLAG_CLIP`` if more), or, the few with more slab edges, on all
+  edges in ``wide_capacity`` slots (``FLAG_WIDE``); a rejected pair gets the empty overlap, exactly
+  what the clip returns for it;
 * the normal law below, and a tangential spring capped by Coulomb friction.
 
 Normal force (``docs/model.md`` 4.2-4.3, 12.2; per pair, ``F >= 0`` pushes ``j`` along ``+n``).
@@ -116,7 +117,7 @@ from .config import scene_needs_contact  # noqa: F401  (re-exported: the contact
 from .errors import CapacityError, ConfigError
 from .geometry import cross2, perp, rotate
 from .integrator import critical_h
-from .overlap import SLAB_EDGES, pairwise_overlap, separated_on_axis, slab_edges, slab_overlap, slab_test
+from .overlap import SLAB_EDGES, pairwise_overlap, slab_edges, slab_overlap, slab_test
 
 # the broad phase compiled once per shape (called eagerly on the host, inlined under a trace)
 _candidate_pairs = jax.jit(partition.candidate_pairs, static_argnames=("capacity", "scan_capacity"))
