@@ -505,6 +505,8 @@ def drive(plan: Plan, scene: Scene, params: Sequence[Params], forcing: Forcing, 
         with _Interrupts(say) as irq:
             for _ in range(plan.n_chunks):
                 saved, grown_before = state, grown
+                if compiled is None:  # buffers resized after the last chunk: compiled only when needed
+                    compiled, chunk_fn = compile_chunk(config, state)
                 state, frames = compiled(state, d_params, d_scene, d_forcing, d_dt)
                 h_state = _fetch(state) if multi else state  # what the host reads of the state
                 while config.contact and contact_buffers.overflowed(h_state):
@@ -553,7 +555,7 @@ def drive(plan: Plan, scene: Scene, params: Sequence[Params], forcing: Forcing, 
                     config = resize
                     h_state = contact_buffers.resize_history(config, h_state, host_scene)
                     state = place(h_state) if multi else h_state
-                    compiled, chunk_fn = compile_chunk(config, state)
+                    compiled = None  # recompiled before the next chunk, so a run's last chunk costs none
                 good_state = h_state
                 t_h0 = _time.perf_counter()
                 if writer is not None:

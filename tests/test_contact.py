@@ -700,3 +700,28 @@ def test_shrunk_buffers_of_three_floes(monkeypatch):
     assert (hk.narrow_capacity, hk.clip_capacity) == (400, 400)
     np.testing.assert_array_equal(shrunk.positions, kept.positions)
     np.testing.assert_array_equal(shrunk.velocities, kept.velocities)
+
+
+def test_a_resize_after_the_last_chunk_compiles_nothing(monkeypatch):
+    """Buffers resized after a chunk are compiled before the next one, so a run whose only chunk
+    ends in a shrink compiles its chunk once, and a two-chunk run with a shrink after the first
+    compiles twice (the recorded buffers are the shrunk ones in both)."""
+    from seaice_jax import driver
+
+    made = []
+    real = driver.make_chunk
+    monkeypatch.setattr(driver, "make_chunk", lambda cfg, **kw: made.append(cfg) or real(cfg, **kw))
+    scene, vel, base, dt = _three_pressed_floes()
+    cfg = contact.sized_config(base.replace(contact_rebuild_steps=100), scene)
+    cfg = cfg.replace(contact_capacity=400, contact_narrow_capacity=400, contact_clip_capacity=400,
+                      contact_wide_capacity=64, frames_per_chunk=1)
+    st0 = sj.initial_state(scene, jnp.float64, velocity=vel)
+    one = sj.run(scene, sj.Params(), sj.Forcing(), config=cfg, dt=dt, duration=200 * dt,
+                 output_interval=200 * dt, progress=False, state=st0)
+    assert one.stats["buffer_shrinks"] == 1 and len(made) == 1
+    assert one.final_state.extra["contact"].narrow_capacity < 400
+    made.clear()
+    two = sj.run(scene, sj.Params(), sj.Forcing(), config=cfg, dt=dt, duration=400 * dt,
+                 output_interval=200 * dt, progress=False, state=st0)
+    assert two.stats["buffer_shrinks"] == 1 and len(made) == 2
+    assert made[1].contact_narrow_capacity < made[0].contact_narrow_capacity == 400
