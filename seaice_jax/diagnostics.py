@@ -28,6 +28,37 @@ def n_intact(bond_intact, scene=None) -> int:
     return int(m.sum())
 
 
+def bond_lengths(scene, rel_tol: float = 1e-3) -> np.ndarray:
+    """Length [m] of the shared edge of every bond, ``[B]`` (0 for padding bonds), in the reference
+    configuration: the beam's width as the scene builder bonds it.
+
+    ``rel_tol`` is the distance tolerance of a shared edge in mean particle sizes (``sqrt`` of the
+    mean area): the default, 1e-3, is 1.7 m for the Nares particles, above the float32 round-off of
+    a compact scene file (mm) and far below any real gap."""
+    from .scene.bonding import shared_edge_lengths
+
+    active = np.asarray(scene.active, bool)
+    size = float(np.sqrt(np.mean(np.asarray(scene.area)[active])))
+    xr, nv, v = np.asarray(scene.x_ref, np.float64), np.asarray(scene.n_vertices), np.asarray(scene.vertices)
+    polygons = [xr[k] + v[k, :int(nv[k])] for k in range(len(nv))]
+    real = np.asarray(scene.bond_active, bool)
+    pairs = np.column_stack([np.asarray(scene.bond_i), np.asarray(scene.bond_j)])[real]
+    out = np.zeros(real.size)
+    out[real] = shared_edge_lengths(polygons, pairs, rel_tol * size)
+    return out
+
+
+def crack_length(scene, bond_intact, lengths=None) -> float:
+    """Total length [m] of the cracks: the summed shared-edge lengths of the broken real bonds.
+
+    Unlike the broken bond fraction, it does not depend on the particle size for the same cracks
+    (a crack of length L breaks about L / d bonds of particles of size d, out of a number of bonds
+    that grows as 1 / d^2).  ``lengths``: :func:`bond_lengths` of the scene, if already computed."""
+    lengths = bond_lengths(scene) if lengths is None else np.asarray(lengths)
+    broken = np.asarray(scene.bond_active, bool) & ~np.asarray(bond_intact, bool)
+    return float(np.sum(lengths[broken]))
+
+
 def floe_labels(scene, bond_intact, *, include_fixed: bool = True) -> tuple[int, np.ndarray]:
     """Floe label of every particle.
 

@@ -49,3 +49,32 @@ def test_transect_recovers_a_linear_profile():
     s3, m3, c3 = diagnostics.transect(scene, x, u, (0.0, 1.5 * KM), (10 * KM, 1.5 * KM), width=3.0 * KM, n_bins=20)
     assert c3.sum() == 30 and np.isnan(m3[c3 == 0]).all()
     np.testing.assert_allclose(m3[c3 > 0], 2.0 * x[:10, 0] + 1.0, rtol=1e-12)
+
+
+def _grid(nx, ny, size):
+    """``nx x ny`` squares of side ``size`` [m] filling the box [0, nx size] x [0, ny size], bonded
+    along their shared edges."""
+    polys = [np.array([[i, j], [i + 1, j], [i + 1, j + 1], [i, j + 1]], float) * size
+             for j in range(ny) for i in range(nx)]
+    return sj.scene_from_polygons(polys)
+
+
+def test_crack_length_is_the_broken_shared_edges_and_does_not_depend_on_particle_size():
+    """A straight crack across a 3 km x 2 km box at y = 1 km is 3 km long whether the box is cut into
+    1 km squares (3 of its 7 bonds broken) or 0.5 km squares (6 of its 38): the crack length is the
+    sum of the broken bonds' shared edges, while the broken fraction halves with the particle size."""
+    for size, n_bonds, n_cut in ((1000.0, 7, 3), (500.0, 38, 6)):
+        g = _grid(int(3000 / size), int(2000 / size), size)
+        real = np.asarray(g.bond_active, bool)
+        assert int(real.sum()) == n_bonds
+        lengths = diagnostics.bond_lengths(g)
+        np.testing.assert_allclose(lengths[real], size, rtol=1e-9)  # every bond one whole edge
+        assert np.all(lengths[~real] == 0.0)
+        x = np.asarray(g.x_ref)
+        bi, bj = np.asarray(g.bond_i), np.asarray(g.bond_j)
+        across = real & ((x[bi, 1] < 1000.0) != (x[bj, 1] < 1000.0))  # bonds that straddle y = 1 km
+        assert int(across.sum()) == n_cut
+        intact = real & ~across
+        assert diagnostics.crack_length(g, intact) == pytest.approx(3000.0, rel=1e-9)
+        assert diagnostics.crack_length(g, intact, lengths) == pytest.approx(3000.0, rel=1e-9)
+        assert diagnostics.crack_length(g, real) == 0.0

@@ -329,6 +329,39 @@ def test_range_figures_from_two_ranges(tmp_path):
     assert fit_weak["areas_single"].size > fit_mid["areas_single"].size  # more bonds broken, more singles
 
 
+def test_crack_lengths_compare_two_resolutions_at_the_hours_both_have(tmp_path):
+    """Two snapshot folders of the same box at two resolutions (1 km and 0.5 km squares), each with
+    one straight crack across it at y = 1 km at 24 h; the coarse one also has a 36 h snapshot with
+    no match: one row, at 24 h, 3 km of crack in both, and the scenes' total bond lengths
+    (7 x 1 km, 38 x 0.5 km)."""
+    import seaice_jax as sj
+
+    def folder(name, size, hours):
+        n_x, n_y = int(3000 / size), int(2000 / size)
+        polys = [np.array([[i, j], [i + 1, j], [i + 1, j + 1], [i, j + 1]], float) * size
+                 for j in range(n_y) for i in range(n_x)]
+        g = sj.scene_from_polygons(polys).to_numpy()
+        d = tmp_path / name
+        snapshots.write_scene_npz(d / snapshots.SCENE_NPZ, g)
+        x, bi, bj = np.asarray(g.x_ref), np.asarray(g.bond_i), np.asarray(g.bond_j)
+        intact = np.asarray(g.bond_active) & ((x[bi, 1] < 1000.0) == (x[bj, 1] < 1000.0))
+        (d / snapshots.FRAMES_JSON).write_text('{"frames": []}')
+        for h in hours:
+            snapshots.write_snapshot(d / snapshots.snapshot_name(h), time_s=h * 3600.0, positions=x,
+                                     theta=np.zeros(len(x)), bond_intact=intact, labels=np.zeros(len(x), int),
+                                     fingerprint=snapshots.scene_fingerprint(g))
+        return d
+
+    fine, coarse = folder("fine", 500.0, [24]), folder("coarse", 1000.0, [24, 36])
+    r = paper_checks.crack_lengths(fine, coarse)
+    assert r["total_bond_length_km"] == {"12753": pytest.approx(19.0), "8691": pytest.approx(7.0)}
+    assert [row["time_h"] for row in r["crack_length_km"]] == [24.0]
+    assert r["crack_length_km"][0]["12753"] == pytest.approx(3.0) == r["crack_length_km"][0]["8691"]
+    (s24,) = r["snapshots_12753"]  # the fine folder's one snapshot, summarised as the ranges are
+    assert (s24["time_h"], s24["broken_bonds"], s24["floes"]) == (24.0, 6, 2)
+    assert paper_checks.crack_lengths(tmp_path / "none", coarse) == {}
+
+
 def test_resolution_check_compares_the_two_runs_at_shared_hours(tmp_path):
     """The 12,753-particle run's progress against the 8,691-particle one: the hours both have
     (every third), the reference's broken fraction from its per-hour summary over its bond count

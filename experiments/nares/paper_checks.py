@@ -332,8 +332,9 @@ def resolution_check(res_dir=RESOLUTION_DIR, ref_dir=HERE / "snapshots", ref_sum
     table, its progress against the 8,691-particle run of the same cohesion range (40-56 kPa) at
     every third hour both have: broken bond fraction and floes (the reference's per-hour summary,
     ``nares_run_summary.json``, which has every hour), and from 22 h on, where the reference's frame
-    table starts, its single particles, largest floe and exported mass; and the first hour with a
-    broken bond in each."""
+    table starts, its single particles, largest floe and exported mass; the first hour with a
+    broken bond in each; and, at the snapshot hours both have, the crack lengths
+    (:func:`crack_lengths`)."""
     out = dict(RESOLUTION_CHECK)
     path = Path(res_dir) / "nares_frames.json"
     if not path.is_file():
@@ -355,12 +356,38 @@ def resolution_check(res_dir=RESOLUTION_DIR, ref_dir=HERE / "snapshots", ref_sum
         return r
 
     keys = ("broken_fraction", "floes", "single_particle_floes", "largest_floe_area_km2", "exported_mass_kg")
+    out.update(crack_lengths(res_dir, ref_dir))
     out.update({"run": "in progress" if to_h < 72.0 - 1e-6 else True, "to_h": to_h,
                 "table": _rel(path), "reference": [_rel(ref_summary), _rel(Path(ref_dir) / "nares_frames.json")],
                 "first_break_h": {"12753": first_break(res), "8691": first_break(summ)},
                 "at": [{"time_h": h, "12753": {k: res[h][k] for k in keys}, "8691": ref_at(h)}
                        for h in sorted(res) if h in summ and h > 0 and float(h).is_integer() and h % 3 == 0]})
     return out
+
+
+def crack_lengths(res_dir, ref_dir) -> dict:
+    """The total crack length (``seaice_jax.diagnostics.crack_length``: the broken bonds' shared
+    edges) of both runs at every snapshot hour both folders hold, each scene's total bond length,
+    and the finer run's :func:`summary` at each of its snapshots.  The broken bond fraction of the same cracks scales with the particle size (about 1.2x
+    lower on the finer scene); the crack length does not, so it is the fair comparison."""
+    from seaice_jax import diagnostics
+
+    fig = _module("nares_figures", "figures.py")
+    if not all((Path(res_dir) / f).is_file() for f in ("nares_scene.npz", "nares_frames.json")) or \
+            not list(Path(res_dir).glob("nares_*h.npz")):
+        return {}
+    (sa, snaps_a, _), (sb, snaps_b, _) = fig.load(res_dir), fig.load(ref_dir)
+    la, lb = diagnostics.bond_lengths(sa), diagnostics.bond_lengths(sb)
+    at_b = {round(x["time_s"] / 3600.0, 3): x for x in snaps_b}
+    rows = [{"time_h": round(x["time_s"] / 3600.0, 3),
+             "12753": diagnostics.crack_length(sa, x["bond_intact"], la) / KM,
+             "8691": diagnostics.crack_length(sb, at_b[round(x["time_s"] / 3600.0, 3)]["bond_intact"], lb) / KM}
+            for x in snaps_a if round(x["time_s"] / 3600.0, 3) in at_b]
+    table = json.loads((Path(res_dir) / "nares_frames.json").read_text())
+    return {"total_bond_length_km": {"12753": float(la.sum() / KM), "8691": float(lb.sum() / KM)},
+            "crack_length_km": rows,
+            # as for each cohesion range: fraction, floes, largest floe, power law, export at 24/48/72 h
+            "snapshots_12753": [summary(sa, x, table) for x in snaps_a]}
 
 
 def draw(scene, snap, checks, path):
