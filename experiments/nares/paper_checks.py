@@ -368,8 +368,9 @@ def resolution_check(res_dir=RESOLUTION_DIR, ref_dir=HERE / "snapshots", ref_sum
 def crack_lengths(res_dir, ref_dir) -> dict:
     """The total crack length (``seaice_jax.diagnostics.crack_length``: the broken bonds' shared
     edges) of both runs at every snapshot hour both folders hold, each scene's total bond length,
-    and the finer run's :func:`summary` at each of its snapshots.  The broken bond fraction of the same cracks scales with the particle size (about 1.2x
-    lower on the finer scene); the crack length does not, so it is the fair comparison."""
+    and the finer run's :func:`summary` at each of its snapshots (as for each cohesion range).  The
+    broken bond fraction of the same cracks scales with the particle size (about 1.2x lower on the
+    finer scene); the crack length does not, so it is the fair comparison."""
     from seaice_jax import diagnostics
 
     fig = _module("nares_figures", "figures.py")
@@ -385,9 +386,7 @@ def crack_lengths(res_dir, ref_dir) -> dict:
             for x in snaps_a if round(x["time_s"] / 3600.0, 3) in at_b]
     table = json.loads((Path(res_dir) / "nares_frames.json").read_text())
     return {"total_bond_length_km": {"12753": float(la.sum() / KM), "8691": float(lb.sum() / KM)},
-            "crack_length_km": rows,
-            # as for each cohesion range: fraction, floes, largest floe, power law, export at 24/48/72 h
-            "snapshots_12753": [summary(sa, x, table) for x in snaps_a]}
+            "crack_length_km": rows, "snapshots_12753": [summary(sa, x, table) for x in snaps_a]}
 
 
 def draw(scene, snap, checks, path):
