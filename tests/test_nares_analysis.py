@@ -359,7 +359,29 @@ def test_crack_lengths_compare_two_resolutions_at_the_hours_both_have(tmp_path):
     assert r["crack_length_km"][0]["12753"] == pytest.approx(3.0) == r["crack_length_km"][0]["8691"]
     (s24,) = r["snapshots_12753"]  # the fine folder's one snapshot, summarised as the ranges are
     assert (s24["time_h"], s24["broken_bonds"], s24["floes"]) == (24.0, 6, 2)
+    (c24,) = r["floe_classes"]  # two 3 km^2 floes in both, below the default 10 km^2
+    for side in ("12753", "8691"):
+        assert (c24[side]["floes_at_least_min"], c24[side]["smaller_floes"]) == (0, 2)
+        assert c24[side]["smaller_floes_area_km2"] == pytest.approx(6.0)
     assert paper_checks.crack_lengths(tmp_path / "none", coarse) == {}
+
+
+def test_floe_classes_split_the_floes_at_an_area():
+    """0.5 km squares over a 3 x 2 km box, cut at y = 1 km, with the corner square at the origin cut
+    free as well: floes of 0.25, 2.75 and 3 km^2.  Split at 2.9 km^2: one floe at or above it (3 km^2),
+    two below it (3 km^2 in all), one of them a single particle of 0.25 km^2."""
+    import seaice_jax as sj
+
+    polys = [np.array([[i, j], [i + 1, j], [i + 1, j + 1], [i, j + 1]], float) * 500.0
+             for j in range(4) for i in range(6)]
+    g = sj.scene_from_polygons(polys).to_numpy()
+    x, bi, bj = np.asarray(g.x_ref), np.asarray(g.bond_i), np.asarray(g.bond_j)
+    intact = np.asarray(g.bond_active) & ((x[bi, 1] < 1000.0) == (x[bj, 1] < 1000.0)) & (bi != 0) & (bj != 0)
+    c = paper_checks.floe_classes(g, intact, min_km2=2.9)
+    assert (c["floes"], c["floes_at_least_min"], c["smaller_floes"], c["single_particle_floes"]) == (3, 1, 2, 1)
+    assert c["area_at_least_min_km2"] == pytest.approx(3.0)
+    assert c["smaller_floes_area_km2"] == pytest.approx(3.0)
+    assert c["single_particle_area_km2"] == pytest.approx(0.25)
 
 
 def test_resolution_check_compares_the_two_runs_at_shared_hours(tmp_path):

@@ -72,6 +72,7 @@ MIN_EXIT_FLOES = 5
 XMIN_PARTICLES = 5
 MOUTH_M = 5e3            # the ice at an inlet's mouth: free ice outside its box within this of the box's ice
 EXPORT_HOURS = (24, 48, 72)
+FLOE_MIN_KM2 = 10.0      # floe classes across resolutions: 3.6 / 5.3 particles of the coarse / fine scene
 
 
 def _module(name, file):
@@ -370,7 +371,8 @@ def crack_lengths(res_dir, ref_dir) -> dict:
     edges) of both runs at every snapshot hour both folders hold, each scene's total bond length,
     and the finer run's :func:`summary` at each of its snapshots (as for each cohesion range).  The
     broken bond fraction of the same cracks scales with the particle size (about 1.2x lower on the
-    finer scene); the crack length does not, so it is the fair comparison."""
+    finer scene); the crack length does not, so it is the fair comparison.  The same holds of the
+    floe count, and :func:`floe_classes` splits it at a fixed area."""
     from seaice_jax import diagnostics
 
     fig = _module("nares_figures", "figures.py")
@@ -384,9 +386,31 @@ def crack_lengths(res_dir, ref_dir) -> dict:
              "12753": diagnostics.crack_length(sa, x["bond_intact"], la) / KM,
              "8691": diagnostics.crack_length(sb, at_b[round(x["time_s"] / 3600.0, 3)]["bond_intact"], lb) / KM}
             for x in snaps_a if round(x["time_s"] / 3600.0, 3) in at_b]
+    classes = [{"time_h": round(x["time_s"] / 3600.0, 3), "12753": floe_classes(sa, x["bond_intact"]),
+                "8691": floe_classes(sb, at_b[round(x["time_s"] / 3600.0, 3)]["bond_intact"])}
+               for x in snaps_a if round(x["time_s"] / 3600.0, 3) in at_b]
     table = json.loads((Path(res_dir) / "nares_frames.json").read_text())
     return {"total_bond_length_km": {"12753": float(la.sum() / KM), "8691": float(lb.sum() / KM)},
-            "crack_length_km": rows, "snapshots_12753": [summary(sa, x, table) for x in snaps_a]}
+            "crack_length_km": rows, "floe_classes": classes,
+            "snapshots_12753": [summary(sa, x, table) for x in snaps_a]}
+
+
+def floe_classes(scene, bond_intact, min_km2: float = FLOE_MIN_KM2) -> dict:
+    """The floes of one frame split at ``min_km2`` [km^2] of area: how many are that large or larger,
+    and how many are smaller with their total area, single particles apart.  A count of all floes
+    depends on the particle size (a crushed band of ice is more pieces on a finer scene); the count
+    of floes above a fixed area, and the area of the small ones, need not."""
+    from seaice_jax.diagnostics import floe_areas, floe_labels
+
+    b = np.asarray(bond_intact, bool)
+    n, labels = floe_labels(scene, b, include_fixed=False)
+    counts = np.bincount(labels[labels >= 0], minlength=n)
+    areas = np.asarray(floe_areas(scene, b, include_fixed=False)) / KM**2
+    small, single = areas < min_km2, counts == 1
+    return {"min_km2": min_km2, "floes": int(n), "floes_at_least_min": int(np.sum(~small)),
+            "area_at_least_min_km2": float(areas[~small].sum()),
+            "smaller_floes": int(np.sum(small)), "smaller_floes_area_km2": float(areas[small].sum()),
+            "single_particle_floes": int(np.sum(single)), "single_particle_area_km2": float(areas[single].sum())}
 
 
 def draw(scene, snap, checks, path):
