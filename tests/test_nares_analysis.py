@@ -329,11 +329,13 @@ def test_range_figures_from_two_ranges(tmp_path):
     assert fit_weak["areas_single"].size > fit_mid["areas_single"].size  # more bonds broken, more singles
 
 
-def test_crack_lengths_compare_two_resolutions_at_the_hours_both_have(tmp_path):
+def test_snapshots_compare_two_resolutions_at_the_hours_both_have(tmp_path):
     """Two snapshot folders of the same box at two resolutions (1 km and 0.5 km squares), each with
     one straight crack across it at y = 1 km at 24 h; the coarse one also has a 36 h snapshot with
     no match: one row, at 24 h, 3 km of crack in both, and the scenes' total bond lengths
-    (7 x 1 km, 38 x 0.5 km)."""
+    (7 x 1 km, 38 x 0.5 km).  On the fine scene the ice left of x = 1 km has moved 200 m: in an
+    inlet box over the lower half, 4 of its 12 particles moved more than 100 m (none of the coarse
+    scene's 3, which did not move)."""
     import seaice_jax as sj
 
     def folder(name, size, hours):
@@ -346,14 +348,17 @@ def test_crack_lengths_compare_two_resolutions_at_the_hours_both_have(tmp_path):
         x, bi, bj = np.asarray(g.x_ref), np.asarray(g.bond_i), np.asarray(g.bond_j)
         intact = np.asarray(g.bond_active) & ((x[bi, 1] < 1000.0) == (x[bj, 1] < 1000.0))
         (d / snapshots.FRAMES_JSON).write_text('{"frames": []}')
+        moved = x + np.where(x[:, :1] < 1000.0, 200.0, 0.0) * (size == 500.0)
         for h in hours:
-            snapshots.write_snapshot(d / snapshots.snapshot_name(h), time_s=h * 3600.0, positions=x,
+            snapshots.write_snapshot(d / snapshots.snapshot_name(h), time_s=h * 3600.0, positions=moved,
                                      theta=np.zeros(len(x)), bond_intact=intact, labels=np.zeros(len(x), int),
                                      fingerprint=snapshots.scene_fingerprint(g))
         return d
 
     fine, coarse = folder("fine", 500.0, [24]), folder("coarse", 1000.0, [24, 36])
-    r = paper_checks.crack_lengths(fine, coarse)
+    r = paper_checks.compare_snapshots(fine, coarse, inlets={"lower half": (0, 3, 0, 1)})
+    assert r["inlets_fraction_landfast"] == [{"time_h": 24.0, "12753": {"lower half": pytest.approx(8 / 12)},
+                                              "8691": {"lower half": 1.0}}]
     assert r["total_bond_length_km"] == {"12753": pytest.approx(19.0), "8691": pytest.approx(7.0)}
     assert [row["time_h"] for row in r["crack_length_km"]] == [24.0]
     assert r["crack_length_km"][0]["12753"] == pytest.approx(3.0) == r["crack_length_km"][0]["8691"]
@@ -363,7 +368,7 @@ def test_crack_lengths_compare_two_resolutions_at_the_hours_both_have(tmp_path):
     for side in ("12753", "8691"):
         assert (c24[side]["floes_at_least_min"], c24[side]["smaller_floes"]) == (0, 2)
         assert c24[side]["smaller_floes_area_km2"] == pytest.approx(6.0)
-    assert paper_checks.crack_lengths(tmp_path / "none", coarse) == {}
+    assert paper_checks.compare_snapshots(tmp_path / "none", coarse) == {}
 
 
 def test_floe_classes_split_the_floes_at_an_area():

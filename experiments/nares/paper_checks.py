@@ -136,10 +136,11 @@ def mouth_distance(scene, snap, mask) -> dict:
             "mouth_median_displacement_m": float(np.median(at_mouth)) if at_mouth.size else None}
 
 
-def check_inlets(scene, snap) -> dict:
+def check_inlets(scene, snap, boxes=None) -> dict:
+    """The landfast test of each inlet of ``boxes`` (default :data:`INLETS`)."""
     free = _free(scene)
     per = {}
-    for name, box in INLETS.items():
+    for name, box in (INLETS if boxes is None else boxes).items():
         mask = free & _box(scene.x_ref, box)
         per[name] = {**landfast(scene, snap, mask), **mouth_distance(scene, snap, mask)}
     worst = min(v["fraction_landfast"] for v in per.values())
@@ -335,7 +336,7 @@ def resolution_check(res_dir=RESOLUTION_DIR, ref_dir=HERE / "snapshots", ref_sum
     ``nares_run_summary.json``, which has every hour), and from 22 h on, where the reference's frame
     table starts, its single particles, largest floe and exported mass; the first hour with a
     broken bond in each; and, at the snapshot hours both have, the crack lengths
-    (:func:`crack_lengths`)."""
+    (:func:`compare_snapshots`)."""
     out = dict(RESOLUTION_CHECK)
     path = Path(res_dir) / "nares_frames.json"
     if not path.is_file():
@@ -357,7 +358,7 @@ def resolution_check(res_dir=RESOLUTION_DIR, ref_dir=HERE / "snapshots", ref_sum
         return r
 
     keys = ("broken_fraction", "floes", "single_particle_floes", "largest_floe_area_km2", "exported_mass_kg")
-    out.update(crack_lengths(res_dir, ref_dir))
+    out.update(compare_snapshots(res_dir, ref_dir))
     out.update({"run": "in progress" if to_h < 72.0 - 1e-6 else True, "to_h": to_h,
                 "table": _rel(path), "reference": [_rel(ref_summary), _rel(Path(ref_dir) / "nares_frames.json")],
                 "first_break_h": {"12753": first_break(res), "8691": first_break(summ)},
@@ -366,13 +367,15 @@ def resolution_check(res_dir=RESOLUTION_DIR, ref_dir=HERE / "snapshots", ref_sum
     return out
 
 
-def crack_lengths(res_dir, ref_dir) -> dict:
-    """The total crack length (``seaice_jax.diagnostics.crack_length``: the broken bonds' shared
-    edges) of both runs at every snapshot hour both folders hold, each scene's total bond length,
-    and the finer run's :func:`summary` at each of its snapshots (as for each cohesion range).  The
-    broken bond fraction of the same cracks scales with the particle size (about 1.2x lower on the
-    finer scene); the crack length does not, so it is the fair comparison.  The same holds of the
-    floe count, and :func:`floe_classes` splits it at a fixed area."""
+def compare_snapshots(res_dir, ref_dir, inlets=None) -> dict:
+    """The two resolutions at every snapshot hour both folders hold: the total crack length
+    (``seaice_jax.diagnostics.crack_length``: the broken bonds' shared edges) with each scene's total
+    bond length, the floes split at a fixed area (:func:`floe_classes`), and the share of each inlet's
+    ice that stayed put (:func:`check_inlets` over ``inlets``, default :data:`INLETS`); and the finer run's :func:`summary` at each of its
+    snapshots (as for each cohesion range).  The broken bond fraction of the same cracks scales with
+    the particle size (about 1.2x lower on the finer scene), and so does the floe count (the same
+    crushed ice in smaller pieces); the crack length and the floes above a fixed area do not, so they
+    are the fair comparison.  ``{}`` where ``res_dir`` holds no snapshot."""
     from seaice_jax import diagnostics
 
     fig = _module("nares_figures", "figures.py")
@@ -382,16 +385,21 @@ def crack_lengths(res_dir, ref_dir) -> dict:
     (sa, snaps_a, _), (sb, snaps_b, _) = fig.load(res_dir), fig.load(ref_dir)
     la, lb = diagnostics.bond_lengths(sa), diagnostics.bond_lengths(sb)
     at_b = {round(x["time_s"] / 3600.0, 3): x for x in snaps_b}
-    rows = [{"time_h": round(x["time_s"] / 3600.0, 3),
-             "12753": diagnostics.crack_length(sa, x["bond_intact"], la) / KM,
-             "8691": diagnostics.crack_length(sb, at_b[round(x["time_s"] / 3600.0, 3)]["bond_intact"], lb) / KM}
-            for x in snaps_a if round(x["time_s"] / 3600.0, 3) in at_b]
-    classes = [{"time_h": round(x["time_s"] / 3600.0, 3), "12753": floe_classes(sa, x["bond_intact"]),
-                "8691": floe_classes(sb, at_b[round(x["time_s"] / 3600.0, 3)]["bond_intact"])}
-               for x in snaps_a if round(x["time_s"] / 3600.0, 3) in at_b]
+    pairs = [(round(x["time_s"] / 3600.0, 3), x, at_b[round(x["time_s"] / 3600.0, 3)])
+             for x in snaps_a if round(x["time_s"] / 3600.0, 3) in at_b]
+
+    def landfast_shares(scene, snap):
+        return {k: v["fraction_landfast"] for k, v in check_inlets(scene, snap, inlets)["inlets"].items()}
+
     table = json.loads((Path(res_dir) / "nares_frames.json").read_text())
     return {"total_bond_length_km": {"12753": float(la.sum() / KM), "8691": float(lb.sum() / KM)},
-            "crack_length_km": rows, "floe_classes": classes,
+            "crack_length_km": [{"time_h": h, "12753": diagnostics.crack_length(sa, a["bond_intact"], la) / KM,
+                                 "8691": diagnostics.crack_length(sb, b["bond_intact"], lb) / KM} for h, a, b in pairs],
+            "floe_classes": [{"time_h": h, "12753": floe_classes(sa, a["bond_intact"]),
+                              "8691": floe_classes(sb, b["bond_intact"])} for h, a, b in pairs],
+            "inlets_fraction_landfast": [{"time_h": h, "12753": landfast_shares(sa, a),
+                                          "8691": landfast_shares(sb, b)}
+                                         for h, a, b in pairs],
             "snapshots_12753": [summary(sa, x, table) for x in snaps_a]}
 
 
