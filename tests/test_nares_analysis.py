@@ -371,6 +371,32 @@ def test_snapshots_compare_two_resolutions_at_the_hours_both_have(tmp_path):
     assert paper_checks.compare_snapshots(tmp_path / "none", coarse) == {}
 
 
+def test_resolution_figure_draws_the_numbers_of_results_json(tmp_path):
+    """figures.py --resolution on the committed folders of both runs: the crack lengths it marks at the
+    shared snapshots and its floe counts at the latest one are those paper_checks writes into
+    results.json (resolution_check), and the hourly estimate (broken bonds x mean bond length) lies
+    within 10 % of the crack length at each snapshot (the broken bonds are a sample of all bonds, not
+    biased to long or short ones)."""
+    res = paper_checks.RESOLUTION_DIR
+    if not list(res.glob("nares_*h.npz")):
+        pytest.skip("no committed snapshot of the resolution run")
+    drawn = figures.fig_resolution(res, SNAPSHOTS, paper_checks.HERE / "nares_run_summary.json",
+                                   tmp_path / "res.png")
+    assert (tmp_path / "res.png").stat().st_size > 10_000
+    r = paper_checks.compare_snapshots(res, SNAPSHOTS)
+    fine, coarse = sorted(drawn, key=lambda k: -drawn[k]["floes"])  # the finer scene has more floes
+    for name, key in ((fine, "12753"), (coarse, "8691")):
+        marks = dict(drawn[name]["cracks_km"])
+        for row in r["crack_length_km"]:
+            assert marks[row["time_h"]] == pytest.approx(row[key], rel=1e-12)
+        last = r["floe_classes"][-1][key]
+        assert (drawn[name]["floes"], drawn[name]["floes_at_least_min"]) == (last["floes"], last["floes_at_least_min"])
+    table = {round(f["time_h"]): f for f in figures.load(res)[2]["frames"]}
+    mean_km = r["total_bond_length_km"]["12753"] / table[24]["broken_bonds"] * table[24]["broken_fraction"]
+    for row in r["crack_length_km"]:
+        assert table[round(row["time_h"])]["broken_bonds"] * mean_km == pytest.approx(row["12753"], rel=0.10)
+
+
 def test_floe_classes_split_the_floes_at_an_area():
     """0.5 km squares over a 3 x 2 km box, cut at y = 1 km, with the corner square at the origin cut
     free as well: floes of 0.25, 2.75 and 3 km^2.  Split at 2.9 km^2: one floe at or above it (3 km^2),

@@ -491,6 +491,72 @@ def fig7e_ranges(runs, path, run_hours: float = 72.0):
     return ref_row["time_h"], ref
 
 
+# ------------------------------------------------------------------------ the resolution check
+RESOLUTION_FIGURE = "nares_resolution.png"
+
+
+def fig_resolution(res_dir, ref_dir, ref_summary, path, min_km2: float = 10.0):
+    """The two resolutions of the 40-56 kPa run side by side: (a) the crack length (the broken bonds'
+    shared edges, ``seaice_jax.diagnostics.crack_length``) at the snapshots, and every hour the broken
+    bonds times the scene's mean bond length (an estimate of it); (b) the cumulative exported mass;
+    (c) the floe areas at the latest snapshot both have, all floes, single particles included, with
+    ``min_km2`` marked (below it the count depends on the particle size).  ``ref_summary`` is the
+    coarse run's per-hour summary (its frame table starts at 22 h).  Returns the rows it drew."""
+    import matplotlib.pyplot as plt
+
+    from seaice_jax import diagnostics
+    from seaice_jax.diagnostics import floe_areas
+
+    (sa, snaps_a, ta), (sb, snaps_b, tb) = load(res_dir), load(ref_dir)
+    summ = json.loads(Path(ref_summary).read_text())["frames"]
+    runs = [(f"{int(np.sum(~np.asarray(sa.fixed) & np.asarray(sa.active))):,} free particles", sa, snaps_a,
+             ta["frames"], ta["frames"], "tab:red"),
+            (f"{int(np.sum(~np.asarray(sb.fixed) & np.asarray(sb.active))):,} free particles", sb, snaps_b,
+             summ, tb["frames"], "tab:blue")]
+    shared = sorted({round(x["time_s"], 3) for x in snaps_a} & {round(x["time_s"], 3) for x in snaps_b})
+    end = max(r["time_h"] for r in ta["frames"])
+    fig, (a1, a2, a3) = plt.subplots(1, 3, figsize=(16.0, 4.8), layout="constrained")
+    drawn = {}
+    for name, scene, snaps, hourly, table, c in runs:
+        lengths = diagnostics.bond_lengths(scene)
+        mean_km = float(lengths[np.asarray(scene.bond_active, bool)].mean()) / 1e3
+        rows = [r for r in hourly if r["time_h"] <= end + 1e-6]
+        a1.plot([r["time_h"] for r in rows], [r["broken_bonds"] * mean_km for r in rows], "-", color=c, lw=1.2,
+                label=f"{name}: broken bonds x {mean_km:.2f} km (hourly)")
+        cracks = [(round(x["time_s"] / 3600.0, 3), diagnostics.crack_length(scene, x["bond_intact"], lengths) / 1e3)
+                  for x in snaps if x["time_s"] / 3600.0 <= end + 1e-6]
+        a1.plot(*zip(*cracks), "o", color=c, ms=6, label=f"{name}: crack length (snapshots)")
+        t = [r["time_h"] for r in table if r["time_h"] <= end + 1e-6]
+        a2.plot(t, [r["exported_mass_kg"] for r in table if r["time_h"] <= end + 1e-6], "o-", color=c, ms=2.5,
+                lw=1.3, label=name + (f" (frames from {t[0]:g} h)" if t and t[0] > 0 else ""))
+        snap = _at(snaps, shared[-1])
+        areas = np.sort(np.asarray(floe_areas(scene, snap["bond_intact"], include_fixed=False)) / 1e6)[::-1]
+        a3.step(areas, np.arange(1, areas.size + 1), where="post", color=c,
+                label=f"{name}: {areas.size} floes, {int(np.sum(areas >= min_km2))} of $\\geq$ {min_km2:g} km$^2$")
+        drawn[name] = {"cracks_km": cracks, "floes": int(areas.size), "floes_at_least_min": int(np.sum(areas >= min_km2))}
+    a1.set_xlabel("time [h]")
+    a1.set_ylabel("crack length [km]")
+    a1.legend(fontsize=7.5, loc="upper left")
+    a1.set_title("(a) the length of the cracks", fontsize=10)
+    a2.set_xlabel("time [h]")
+    a2.set_ylabel("exported ice mass [kg]")
+    a2.legend(fontsize=8, loc="upper left")
+    a2.set_title("(b) cumulative export through the gate", fontsize=10)
+    a3.axvline(min_km2, color="0.4", ls=":", lw=1.0, label=f"{min_km2:g} km$^2$")
+    a3.set_xscale("log")
+    a3.set_yscale("log")
+    a3.set_xlabel("floe area A [km$^2$]")
+    a3.set_ylabel("number of floes of area $\\geq$ A")
+    a3.legend(fontsize=8, loc="lower left")
+    a3.set_title(f"(c) floe areas at {hours(shared[-1])} (single particles included)", fontsize=10)
+    for ax in (a1, a2):
+        ax.set_xlim(0, max(end, 1.0))
+    fig.suptitle(f"Nares Strait, {cohesion(snaps_a[-1])}: the resolution check (frames to {end:g} h)", fontsize=11)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return drawn
+
+
 # ------------------------------------------------------------------------------------------ CLI
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -503,6 +569,12 @@ def build_parser() -> argparse.ArgumentParser:
                     help="snapshots folders of other cohesion ranges on the same scene (e.g. "
                          "experiments/nares/snapshots_c32-48): also draws the figures across ranges "
                          "(Fig 7a-c floe maps, 7d distributions, 7e export)")
+    ap.add_argument("--resolution", default=None, metavar="DIR",
+                    help="snapshots folder of the finer run of the same cohesion range (e.g. "
+                         "experiments/nares/snapshots_res12753): also draws nares_resolution.png against "
+                         "--snapshots, with the per-hour summary of --summary")
+    ap.add_argument("--summary", default=str(HERE / "nares_run_summary.json"),
+                    help="per-hour summary of the --snapshots run (default: experiments/nares/nares_run_summary.json)")
     ap.add_argument("--xmin-particles", type=float, default=5.0,
                     help="lower end of the power-law fit, in particle areas (default 5)")
     return ap
@@ -510,7 +582,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 def output_paths(args) -> list[Path]:
     d = Path(args.out) if args.out is not None else DEFAULT_OUT
-    return [d / name for name in FIGURES + (RANGE_FIGURES if args.compare else ())]
+    return [d / name for name in FIGURES + (RANGE_FIGURES if args.compare else ())
+            + ((RESOLUTION_FIGURE,) if args.resolution else ())]
 
 
 def main(argv=None):
@@ -555,6 +628,11 @@ def main(argv=None):
                   f"{f['areas_multi'].size} floes of 2 or more, alpha = {f['alpha']:.3f} +- {f['se']:.3f} "
                   f"(n = {f['n_tail']})")
         print(f"export normalised by {ref:.4g} kg ({cohesion(runs[0][1][-1])} at {t_ref:g} h)")
+    if args.resolution:
+        for name, d in fig_resolution(args.resolution, args.snapshots, args.summary, paths[-1]).items():
+            cracks = ", ".join(f"{t:g} h: {km:,.0f} km" for t, km in d["cracks_km"])
+            print(f"resolution check, {name}: crack length {cracks}; {d['floes']} floes, "
+                  f"{d['floes_at_least_min']} of 10 km2 or more at the latest shared snapshot")
     for p in paths:
         if p.is_file():
             print(f"wrote {p} ({p.stat().st_size / 1e3:.0f} kB)")
