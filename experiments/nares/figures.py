@@ -11,7 +11,11 @@
   single particles counted apart) and the maximum-likelihood power-law exponent above ``xmin``
   (:func:`pareto_mle`);
 * ``nares_fig7e_export.png``: the cumulative ice mass exported through the gate against time
-  (``nares_frames.json``), normalised by its value at the latest frame.
+  (``nares_frames.json``), normalised by its value at the latest frame;
+* with ``--compare DIR ...`` (other cohesion ranges): ``nares_fig7abc_floes.png``,
+  ``nares_fig7d_ranges.png``, ``nares_fig7e_ranges.png``;
+* with ``--resolution DIR`` (the 12,753-particle run): ``nares_resolution.png``, crack length, export
+  and floe areas of both resolutions (:func:`fig_resolution`).
 
 Floes are the connected components of the intact bonds among the free particles (the run's
 ``floe_id``: fixed coast particles left out, so ice still bonded to the coast counts as floes).
