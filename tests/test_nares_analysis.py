@@ -364,6 +364,8 @@ def test_snapshots_compare_two_resolutions_at_the_hours_both_have(tmp_path):
     assert r["crack_length_km"][0]["12753"] == pytest.approx(3.0) == r["crack_length_km"][0]["8691"]
     (s24,) = r["snapshots_12753"]  # the fine folder's one snapshot, summarised as the ranges are
     assert (s24["time_h"], s24["broken_bonds"], s24["floes"]) == (24.0, 6, 2)
+    (p24,) = r["power_law_same_cut"]  # the coarse cut: 5 of its 1 km^2 particles less 1 %; no floe above it
+    assert p24["xmin_km2"] == pytest.approx(0.99 * 5.0) and (p24["12753"]["n"], p24["8691"]["n"]) == (0, 0)
     (c24,) = r["floe_classes"]  # two 3 km^2 floes in both, below the default 10 km^2
     for side in ("12753", "8691"):
         assert (c24[side]["floes_at_least_min"], c24[side]["smaller_floes"]) == (0, 2)

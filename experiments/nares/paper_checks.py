@@ -370,7 +370,8 @@ def resolution_check(res_dir=RESOLUTION_DIR, ref_dir=HERE / "snapshots", ref_sum
 def compare_snapshots(res_dir, ref_dir, inlets=None) -> dict:
     """The two resolutions at every snapshot hour both folders hold: the total crack length
     (``seaice_jax.diagnostics.crack_length``: the broken bonds' shared edges) with each scene's total
-    bond length, the floes split at a fixed area (:func:`floe_classes`), and the share of each inlet's
+    bond length, the floes split at a fixed area (:func:`floe_classes`), the power-law exponent of both
+    above the same area (the coarse scene's lower end), and the share of each inlet's
     ice that stayed put (:func:`check_inlets` over ``inlets``, default :data:`INLETS`); and the finer run's :func:`summary` at each of its
     snapshots (as for each cohesion range).  The broken bond fraction of the same cracks scales with
     the particle size (about 1.2x lower on the finer scene), and so does the floe count (the same
@@ -388,6 +389,17 @@ def compare_snapshots(res_dir, ref_dir, inlets=None) -> dict:
     pairs = [(round(x["time_s"] / 3600.0, 3), x, at_b[round(x["time_s"] / 3600.0, 3)])
              for x in snaps_a if round(x["time_s"] / 3600.0, 3) in at_b]
 
+    def same_cut(h, a, b):
+        """Both scenes' exponent above the coarse scene's lower end (:data:`XMIN_PARTICLES` of its
+        particles), so that the tails start at the same area."""
+        fb = fig.floe_area_fit(sb, b, XMIN_PARTICLES)
+        fa = fig.floe_area_fit(sa, a, XMIN_PARTICLES)
+        row = {"time_h": h, "xmin_km2": fb["xmin_km2"]}
+        for key, f in (("12753", fa), ("8691", fb)):
+            alpha, se, n = fig.pareto_mle(f["areas_multi"], fb["xmin_km2"])
+            row[key] = {"alpha": alpha, "se": se, "n": n}
+        return row
+
     def landfast_shares(scene, snap):
         return {k: v["fraction_landfast"] for k, v in check_inlets(scene, snap, inlets)["inlets"].items()}
 
@@ -397,6 +409,7 @@ def compare_snapshots(res_dir, ref_dir, inlets=None) -> dict:
                                  "8691": diagnostics.crack_length(sb, b["bond_intact"], lb) / KM} for h, a, b in pairs],
             "floe_classes": [{"time_h": h, "12753": floe_classes(sa, a["bond_intact"]),
                               "8691": floe_classes(sb, b["bond_intact"])} for h, a, b in pairs],
+            "power_law_same_cut": [same_cut(h, a, b) for h, a, b in pairs],
             "inlets_fraction_landfast": [{"time_h": h, "12753": landfast_shares(sa, a),
                                           "8691": landfast_shares(sb, b)}
                                          for h, a, b in pairs],
