@@ -335,8 +335,8 @@ def resolution_check(res_dir=RESOLUTION_DIR, ref_dir=HERE / "snapshots", ref_sum
     every third hour both have: broken bond fraction and floes (the reference's per-hour summary,
     ``nares_run_summary.json``, which has every hour), and from 22 h on, where the reference's frame
     table starts, its single particles, largest floe and exported mass; the first hour with a
-    broken bond in each; and, at the snapshot hours both have, the crack lengths
-    (:func:`compare_snapshots`)."""
+    broken bond in each; and, at the snapshot hours both have, the comparisons of
+    :func:`compare_snapshots`."""
     out = dict(RESOLUTION_CHECK)
     path = Path(res_dir) / "nares_frames.json"
     if not path.is_file():
@@ -370,10 +370,10 @@ def resolution_check(res_dir=RESOLUTION_DIR, ref_dir=HERE / "snapshots", ref_sum
 def compare_snapshots(res_dir, ref_dir, inlets=None) -> dict:
     """The two resolutions at every snapshot hour both folders hold: the total crack length
     (``seaice_jax.diagnostics.crack_length``: the broken bonds' shared edges) with each scene's total
-    bond length, the floes split at a fixed area (:func:`floe_classes`), the power-law exponent of both
-    above the same area (the coarse scene's lower end), and the share of each inlet's
-    ice that stayed put (:func:`check_inlets` over ``inlets``, default :data:`INLETS`); and the finer run's :func:`summary` at each of its
-    snapshots (as for each cohesion range).  The broken bond fraction of the same cracks scales with
+    bond length, the floes split at a fixed area (:func:`floe_classes`), the power-law exponent of
+    both above the same area (the coarse scene's lower end), and the share of each inlet's ice that
+    stayed put (:func:`check_inlets` over ``inlets``, default :data:`INLETS`); and the finer run's
+    :func:`summary` at each of its snapshots (as for each cohesion range).  The broken bond fraction of the same cracks scales with
     the particle size (about 1.2x lower on the finer scene), and so does the floe count (the same
     crushed ice in smaller pieces); the crack length and the floes above a fixed area do not, so they
     are the fair comparison.  ``{}`` where ``res_dir`` holds no snapshot."""
