@@ -537,7 +537,8 @@ def fig_resolution(res_dir, ref_dir, ref_summary, path, min_km2: float = 10.0):
         areas = np.sort(np.asarray(floe_areas(scene, snap["bond_intact"], include_fixed=False)) / 1e6)[::-1]
         a3.step(areas, np.arange(1, areas.size + 1), where="post", color=c,
                 label=f"{name}: {areas.size} floes, {int(np.sum(areas >= min_km2))} of $\\geq$ {min_km2:g} km$^2$")
-        drawn[name] = {"cracks_km": cracks, "floes": int(areas.size), "floes_at_least_min": int(np.sum(areas >= min_km2))}
+        drawn[name] = {"cracks_km": cracks, "floes": int(areas.size), "min_km2": min_km2,
+                       "floes_at_least_min": int(np.sum(areas >= min_km2))}
     a1.set_xlabel("time [h]")
     a1.set_ylabel("crack length [km]")
     a1.legend(fontsize=7.5, loc="upper left")
@@ -636,7 +637,7 @@ def main(argv=None):
         for name, d in fig_resolution(args.resolution, args.snapshots, args.summary, paths[-1]).items():
             cracks = ", ".join(f"{t:g} h: {km:,.0f} km" for t, km in d["cracks_km"])
             print(f"resolution check, {name}: crack length {cracks}; {d['floes']} floes, "
-                  f"{d['floes_at_least_min']} of 10 km2 or more at the latest shared snapshot")
+                  f"{d['floes_at_least_min']} of {d['min_km2']:g} km2 or more at the latest shared snapshot")
     for p in paths:
         if p.is_file():
             print(f"wrote {p} ({p.stat().st_size / 1e3:.0f} kB)")
