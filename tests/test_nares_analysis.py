@@ -417,6 +417,34 @@ def test_floe_classes_split_the_floes_at_an_area():
     assert c["single_particle_area_km2"] == pytest.approx(0.25)
 
 
+def test_coast_anchoring_splits_an_inlets_outline():
+    """A row of 1 km squares, x = 0..5 km, with a second row above x = 1..3 km: the inlet is the two
+    squares at x = 1..3 km of the bottom row.  The square at x = 0..1 km is coast (fixed), those of
+    the top row and the one at x = 3..4 km are free ice outside the inlet, the one at x = 4..5 km is
+    ice too (a pentagon, so that the squares' vertex arrays are padded).  The inlet's outline is 6 km (two squares, 8 km of edges, less their shared 1 km twice):
+    1 km faces the coast, 3 km free ice (2 km above, 1 km at x = 3 km), 2 km nothing (below).  One of
+    its two particles touches the coast.  With the top row removed from the bonds (``bonds``
+    explicit), those 2 km count as open water: a contact without a bond does not hold the ice."""
+    import seaice_jax as sj
+
+    sq = lambda i, j: np.array([[i, j], [i + 1, j], [i + 1, j + 1], [i, j + 1]], float) * 1000.0
+    pentagon = np.array([[4, 0], [5, 0], [5.5, 0.5], [5, 1], [4, 1]], float) * 1000.0  # pads the squares
+    polys = [sq(i, 0) for i in range(4)] + [pentagon, sq(1, 1), sq(2, 1)]
+    fixed = [True] + [False] * 6
+    g = sj.scene_from_polygons(polys, fixed=fixed).to_numpy()
+    mask = np.zeros(7, bool)
+    mask[[1, 2]] = True
+    a = paper_checks.coast_anchoring(g, mask)
+    assert a["outline_km"] == pytest.approx(6.0)
+    assert (a["coast_share"], a["mouth_share"], a["open_share"]) == pytest.approx((1 / 6, 3 / 6, 2 / 6))
+    assert a["mouth_km"] == pytest.approx(3.0)
+    assert a["coast_bonded_particles"] == pytest.approx(0.5)
+    bottom = [(0, 1), (1, 2), (2, 3), (3, 4), (5, 6)]
+    g2 = sj.scene_from_polygons(polys, fixed=fixed, bonds=bottom).to_numpy()
+    b = paper_checks.coast_anchoring(g2, mask)
+    assert (b["coast_share"], b["mouth_share"], b["open_share"]) == pytest.approx((1 / 6, 1 / 6, 4 / 6))
+
+
 def test_resolution_check_compares_the_two_runs_at_shared_hours(tmp_path):
     """The 12,753-particle run's progress against the 8,691-particle one: the hours both have
     (every third), the reference's broken fraction from its per-hour summary over its bond count

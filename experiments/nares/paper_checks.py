@@ -150,6 +150,47 @@ def check_inlets(scene, snap, boxes=None) -> dict:
             "lowest_fraction": worst, "inlets": per}
 
 
+def coast_anchoring(scene, mask, lengths=None) -> dict:
+    """How the ice of ``mask`` (an inlet) is held, in the reference configuration: its outline [km]
+    (the perimeters of its particles less the edges they share with each other) split into the
+    edges bonded to coast particles, those bonded to free ice outside ``mask`` (the mouth), and the
+    rest (open water: an edge that no particle shares); and the fraction of its particles bonded to
+    the coast.  ``lengths``: :func:`seaice_jax.diagnostics.bond_lengths` of the scene, if computed."""
+    from seaice_jax import diagnostics
+
+    lengths = diagnostics.bond_lengths(scene) if lengths is None else np.asarray(lengths)
+    mask = np.asarray(mask, bool)
+    fixed = np.asarray(scene.fixed, bool)
+    real = np.asarray(scene.bond_active, bool)
+    i, j = np.asarray(scene.bond_i)[real], np.asarray(scene.bond_j)[real]
+    L = lengths[real]
+    v, nv = np.asarray(scene.vertices, np.float64), np.asarray(scene.n_vertices)
+    edges = np.roll(v, -1, axis=1) - v  # padding repeats the last vertex: its edges have zero length, but
+    k = np.arange(v.shape[1])[None, :]  # the closing edge is from the last real vertex to the first
+    edges = np.where((k == nv[:, None] - 1)[..., None], v[:, :1] - v, np.where((k < nv[:, None] - 1)[..., None], edges, 0.0))
+    perimeter = np.linalg.norm(edges, axis=-1).sum(axis=1)
+    one_in = mask[i] ^ mask[j]
+    other = np.where(mask[i], j, i)
+    to_coast = one_in & fixed[other]
+    to_mouth = one_in & ~fixed[other]
+    inner = mask[i] & mask[j]
+    outline = float(perimeter[mask].sum() - 2.0 * L[inner].sum())
+    coast, mouth = float(L[to_coast].sum()), float(L[to_mouth].sum())
+    bonded = np.zeros(mask.size, bool)
+    bonded[np.where(mask[i], i, j)[to_coast]] = True
+    n = int(mask.sum())
+    return {"outline_km": outline / KM, "coast_share": coast / outline, "mouth_share": mouth / outline,
+            "open_share": (outline - coast - mouth) / outline, "mouth_km": mouth / KM,
+            "coast_bonded_particles": float(bonded[mask].sum() / n) if n else None}
+
+
+def inlet_anchoring(scene, boxes=None, lengths=None) -> dict:
+    """:func:`coast_anchoring` of each inlet of ``boxes`` (default :data:`INLETS`)."""
+    free = _free(scene)
+    return {name: coast_anchoring(scene, free & _box(scene.x_ref, box), lengths)
+            for name, box in (INLETS if boxes is None else boxes).items()}
+
+
 def check_kennedy(scene, snap) -> dict:
     mask = _free(scene) & (np.asarray(scene.x_ref)[:, 1] > KENNEDY_Y_M)
     r = landfast(scene, snap, mask)
@@ -288,9 +329,11 @@ def _rel(d) -> str:
 def evaluate(snapshot_dirs) -> dict:
     fig = _module("nares_figures", "figures.py")
     sm = _module("nares_snapshots", "snapshots.py")
-    runs, tables = [], []
+    runs, tables, anchoring = [], [], None
     for d in snapshot_dirs:
         scene, snaps, table = fig.load(d)
+        if anchoring is None:  # the ranges share the 72 h run's scene
+            anchoring = {"scene": _rel(Path(d) / "nares_scene.npz"), "inlets": inlet_anchoring(scene)}
         tables.append(table)
         g = (table or {}).get("gate")
         gate = {"a": tuple(g["a_m"]), "b": tuple(g["b_m"]), "y_max": g["y_max_m"]} if g else sm.GATE
@@ -309,6 +352,7 @@ def evaluate(snapshot_dirs) -> dict:
                            "constriction_m": CONSTRICTION_M, "basin_m": BASIN_M, "rising_frames": RISING_FRAMES,
                            "min_exit_floes": MIN_EXIT_FLOES, "mouth_m": MOUTH_M, "inlets_km": INLETS},
             "runs": runs,
+            "inlet_anchoring": anchoring,
             "cohesion": cohesion_comparison(runs, tables),
             "resolution_check": resolution_check()}
 
@@ -372,7 +416,8 @@ def compare_snapshots(res_dir, ref_dir, inlets=None) -> dict:
     (``seaice_jax.diagnostics.crack_length``: the broken bonds' shared edges) with each scene's total
     bond length, the floes split at a fixed area (:func:`floe_classes`), the power-law exponent of
     both above the same area (the coarse scene's lower end), and the share of each inlet's ice that
-    stayed put (:func:`check_inlets` over ``inlets``, default :data:`INLETS`); and the finer run's
+    stayed put (:func:`check_inlets` over ``inlets``, default :data:`INLETS`) with how each inlet is
+    tied to the coast (:func:`inlet_anchoring`); and the finer run's
     :func:`summary` at each of its snapshots (as for each cohesion range).  The broken bond fraction of the same cracks scales with
     the particle size (about 1.2x lower on the finer scene), and so does the floe count (the same
     crushed ice in smaller pieces); the crack length and the floes above a fixed area do not, so they
@@ -413,6 +458,7 @@ def compare_snapshots(res_dir, ref_dir, inlets=None) -> dict:
             "inlets_fraction_landfast": [{"time_h": h, "12753": landfast_shares(sa, a),
                                           "8691": landfast_shares(sb, b)}
                                          for h, a, b in pairs],
+            "inlet_anchoring": {"12753": inlet_anchoring(sa, inlets, la), "8691": inlet_anchoring(sb, inlets, lb)},
             "snapshots_12753": [summary(sa, x, table) for x in snaps_a]}
 
 
