@@ -164,11 +164,9 @@ def coast_anchoring(scene, mask, lengths=None) -> dict:
     real = np.asarray(scene.bond_active, bool)
     i, j = np.asarray(scene.bond_i)[real], np.asarray(scene.bond_j)[real]
     L = lengths[real]
-    v, nv = np.asarray(scene.vertices, np.float64), np.asarray(scene.n_vertices)
-    edges = np.roll(v, -1, axis=1) - v  # padding repeats the last vertex: its edges have zero length, but
-    k = np.arange(v.shape[1])[None, :]  # the closing edge is from the last real vertex to the first
-    edges = np.where((k == nv[:, None] - 1)[..., None], v[:, :1] - v, np.where((k < nv[:, None] - 1)[..., None], edges, 0.0))
-    perimeter = np.linalg.norm(edges, axis=-1).sum(axis=1)
+    v = np.asarray(scene.vertices, np.float64)
+    # padding repeats the last vertex: its edges have zero length, and the last slot's closes the polygon
+    perimeter = np.linalg.norm(np.roll(v, -1, axis=1) - v, axis=-1).sum(axis=1)
     one_in = mask[i] ^ mask[j]
     other = np.where(mask[i], j, i)
     to_coast = one_in & fixed[other]
