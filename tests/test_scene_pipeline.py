@@ -169,6 +169,21 @@ def test_fsd_target_in_pipeline():
     assert abs(fit["exponent_fit_ice_areas"] - 1.8) < 0.15
 
 
+def test_layout_check_accepts_cells_that_share_an_edge_and_refuses_a_real_overlap():
+    """Two Voronoi cells of ``sj.sheet(6, 5, seed=3)`` (15 and 20) share an edge whose end points
+    differ by 1e-13 m.  GEOS 3.14's floating overlay gave their whole first cell (4.5e6 m^2, 1 km
+    "deep") as the intersection, so the layout check refused a tessellation that touches exactly;
+    the snap-rounded overlay of ``check_layout`` gives 0.  The same cell moved 100 m into the
+    other is still refused (100 m against a limit of 12 m)."""
+    sheet = sj.sheet(6, 5, spacing=2000.0, seed=3)
+    polys = polygons_of(sheet)
+    sj.scene_from_polygons(polys, fixed=sheet.fixed, bonds="none")  # touching cells: accepted
+    sj.scene_from_polygons(polys, fixed=sheet.fixed)  # and bonded across their shared edges
+    moved = [p + np.array([100.0, 0.0]) if k == 15 else p for k, p in enumerate(polys)]
+    with pytest.raises(SceneError, match="polygons 15 and 20 overlap"):
+        sj.scene_from_polygons(moved, fixed=sheet.fixed, bonds="none")
+
+
 def test_reduce_vertices_keeps_convex_subset():
     t = np.linspace(0, 2 * np.pi, 40, endpoint=False)
     circle = np.column_stack([np.cos(t), np.sin(t)]) * 100.0

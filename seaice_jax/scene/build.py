@@ -228,7 +228,12 @@ def check_layout(polygons: Sequence[np.ndarray], pairs: np.ndarray, *, tol: floa
     keep = a < b
     a, b = a[keep], b[keep]
     if len(a):
-        inter = shapely.intersection(g[a], g[b])
+        # snap-rounded overlay on a grid of 1e-9 of the coordinates' size (1e-3 m for a 1000 km
+        # scene: far below ``tol``): GEOS 3.14's floating overlay returned a whole polygon as the
+        # intersection of two Voronoi cells that share an edge whose end points differ by 1e-13 m
+        # (``sj.sheet(6, 5, seed=3)``, cells 15 and 20: ``tests/test_scene_pipeline.py``)
+        grid = 1e-9 * max(1.0, float(np.max(np.abs(np.concatenate([np.asarray(p, float) for p in polygons])))))
+        inter = shapely.intersection(g[a], g[b], grid_size=grid)
         area, perim = shapely.area(inter), shapely.length(inter)
         depth = np.where(perim > 0, 2.0 * area / np.where(perim > 0, perim, 1.0), 0.0)
         limit = tol * np.minimum(r_eq[a], r_eq[b])
