@@ -9,7 +9,8 @@ stable estimate, frames every 600 s.  One setting at a time is changed against t
 
 * particle count 250 / 500 / 1000 (reference: 1000);
 * dt 0.25 / 0.5 / 0.75 x the stable estimate (reference: 0.25);
-* float32 against float64 (reference: float64);
+* float32 against float64 (reference: float64), and float64 with the contact narrow phase in
+  float32 (``Config.contact_narrow_precision``);
 * contact: the default (broad phase rebuilt every frame of 600 s, skin half the median bounding
   radius), rebuilt every 150 s (reference), skin halved;
 * fracture: non-local (the paper's; reference) against local;
@@ -66,7 +67,7 @@ BAND = (60 * KM, 80 * KM)  # central band of the straight channel (50-90 km) for
 REST_SPEED = 0.01  # m/s
 
 BASE = dict(n=500, seed=0, cohesion_seed=0, dt_fraction=0.5, precision="float64", rebuild_per_frame=1,
-            skin_factor=1.0, fracture_mode="nonlocal")
+            skin_factor=1.0, fracture_mode="nonlocal", narrow_precision="")
 # name -> (axis, change against BASE); in the order they run (the cheap ones first)
 SETTINGS = {
     "base": ("base", {}),
@@ -82,12 +83,13 @@ SETTINGS = {
     "skin0.5": ("contact", {"skin_factor": 0.5}),
     "seed_l1": ("seed", {"seed": 1, "cohesion_seed": 0}),
     "seed_c3": ("seed", {"cohesion_seed": 3}),
+    "narrow32": ("precision", {"narrow_precision": "float32"}),
 }
 # per axis: the settings from the most accurate (the reference) to the least; "base" is the base run
 AXES = {
     "particles": ["n1000", "base", "n250"],
     "dt": ["dt0.25", "base", "dt0.75"],
-    "precision": ["base", "float32"],
+    "precision": ["base", "float32", "narrow32"],
     "contact": ["rebuild150s", "base", "skin0.5"],
     "fracture": ["base", "local"],
 }
@@ -171,7 +173,7 @@ def run_one(name: str, hours: float) -> dict:
     forcing = recommended_forcing()
     params = sj.Params()
     cfg = sj.Config.for_scene(scene, forcing, fracture=True, contact=True, precision=s["precision"],
-                              fracture_mode=s["fracture_mode"])
+                              fracture_mode=s["fracture_mode"], contact_narrow_precision=s["narrow_precision"])
     duration = hours * 3600.0
     c1, w1 = _cpu(), time.perf_counter()
     plan = driver.prepare(scene, [params], forcing, cfg, duration=duration, dt=None, output_interval=FRAME_S,
@@ -327,7 +329,7 @@ def compare(runs: dict, spread: dict) -> list:
 def label(name: str) -> str:
     return {"base": "base (500, dt 0.5, f64, default contact, non-local)", "n1000": "1000 particles",
             "n250": "250 particles", "dt0.25": "dt 0.25 x estimate", "dt0.75": "dt 0.75 x estimate",
-            "float32": "float32", "local": "local fracture", "rebuild150s": "contact rebuilt every 150 s",
+            "float32": "float32", "narrow32": "float64, narrow phase float32", "local": "local fracture", "rebuild150s": "contact rebuilt every 150 s",
             "skin0.5": "contact skin x 0.5", "seed_c1": "cohesion seed 1", "seed_c2": "cohesion seed 2",
             "seed_l1": "Lloyd seed 1", "seed_c3": "cohesion seed 3"}.get(name, name)
 

@@ -83,6 +83,13 @@ class Config:
       contact_rebuild_steps: steps between two broad-phase rebuilds (a divisor of
         ``steps_per_frame``; 0: every frame).  ``run`` sets it so that a rebuild happens at least
         every 600 s of simulated time.
+      contact_narrow_precision: float precision of the polygon overlap (the narrow phase: the
+        separating-axis test and the clip, computed in the frame of particle ``i`` on coordinates
+        of the pair's size); "" (default): ``precision``.  "float32" in a float64 run is a
+        speed-for-accuracy choice: the overlap's area, centroid, normal and length carry a
+        relative error of ~1e-7 of the pair's size (``docs/model.md`` 4.5; measured in
+        ``benchmarks/narrow_precision.py``); the law, the history and the integration stay in
+        ``precision``.
       On overflow anywhere in a chunk ``run`` grows these (``contact_buffers.grow``; the three slot
       buffers to 1.5 x the need + their margin), says so on stderr and redoes the chunk; after a
       chunk it grows any buffer whose need came above 0.8 of it (the skin: above 0.8 of the
@@ -116,6 +123,7 @@ class Config:
     contact_clip_capacity: int = 0
     contact_wide_capacity: int = 0
     contact_rebuild_steps: int = 0
+    contact_narrow_precision: str = ""
 
     def __post_init__(self):
         for f in dataclasses.fields(self):  # a string where a switch or a number is expected is an error
@@ -129,10 +137,16 @@ class Config:
                 raise ConfigError(f"config.{f.name} = {v!r}: expected a number")
             if kind is float and not np.isfinite(v):
                 raise ConfigError(f"config.{f.name} = {v!r}: must be finite")
-            if f.name.startswith("contact_") and v < 0:
+            if f.name.startswith("contact_") and kind in (int, float) and v < 0:
                 raise ConfigError(f"config.{f.name} = {v!r}: must be >= 0 (0: chosen from the scene)")
         if self.precision not in PRECISIONS:
             raise ConfigError(f"config.precision = {self.precision!r}: expected one of {PRECISIONS}")
+        if self.contact_narrow_precision not in ("",) + PRECISIONS:
+            raise ConfigError(f"config.contact_narrow_precision = {self.contact_narrow_precision!r}: expected "
+                              f"one of {PRECISIONS}, or '' (the run's precision)")
+        if self.precision == "float32" and self.contact_narrow_precision == "float64":
+            raise ConfigError("config.contact_narrow_precision = 'float64' in a float32 run: the narrow phase "
+                              "cannot be more precise than the positions it reads; use '' or 'float32'")
         if self.integrator not in INTEGRATORS:
             raise ConfigError(f"config.integrator = {self.integrator!r}: expected one of {INTEGRATORS}")
         if self.fracture_mode not in FRACTURE_MODES:
@@ -157,6 +171,13 @@ class Config:
     @property
     def dtype(self):
         return jnp.float64 if self.precision == "float64" else jnp.float32
+
+    @property
+    def narrow_dtype(self):
+        """The dtype of the contact narrow phase (``contact_narrow_precision``, else ``dtype``)."""
+        if self.contact_narrow_precision == "float32":
+            return jnp.float32
+        return self.dtype
 
     def replace(self, **kw) -> "Config":
         unknown = set(kw) - {f.name for f in dataclasses.fields(self)}
@@ -210,8 +231,10 @@ class Config:
         return [label for flag, label in names if getattr(self, flag)]
 
     def describe(self) -> str:
+        narrow = self.contact_narrow_precision
+        narrow = f" (contact overlap in {narrow})" if self.contact and narrow and narrow != self.precision else ""
         return (
-            f"physics: {', '.join(self.terms()) or 'none'}; precision {self.precision}; "
+            f"physics: {', '.join(self.terms()) or 'none'}; precision {self.precision}{narrow}; "
             f"integrator {self.integrator}"
         )
 

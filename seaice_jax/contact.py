@@ -507,10 +507,13 @@ def pair_loads(config, ctx, u, theta, vel, omega, bond_intact, history: ContactH
     q = jnp.minimum(sel, c - 1)  # safe gather index
     i, j, d = i_c[q], j_c[q], d_c[q]
 
-    # --- narrow phase in the frame of particle i (float32: coordinates of the pair's size)
+    # --- narrow phase in the frame of particle i, on coordinates of the pair's size: in
+    # ``config.narrow_dtype`` (float32 in a float64 run: ~1e-7 of the pair's size), back in ``dtype``
+    nd = config.narrow_dtype
     va = rotate(sc.vertices[i], theta[i][:, None])
     vb = d[:, None, :] + rotate(sc.vertices[j], theta[j][:, None])
-    ov, n_clip, n_wide = _clipped_overlap(h, in_use, va, vb, d)
+    ov, n_clip, n_wide = _clipped_overlap(h, in_use, va.astype(nd), vb.astype(nd), d.astype(nd))
+    ov = jax.tree_util.tree_map(lambda x: x.astype(dtype) if jnp.issubdtype(x.dtype, jnp.floating) else x, ov)
     area = jnp.where(in_use, ov.area, 0.0)
     length = ov.length
     n_c = jnp.where((length > 0)[:, None], ov.normal, safe.unit(d)[0])

@@ -55,7 +55,7 @@ _SHEET_KEYS = {"nx", "ny", "spacing", "jitter", "seed", "wall", "cohesion_seed"}
 _FIELD_KEYS = {"kind", "velocity", "ramp_hours", "file", "u", "v", "time", "x", "y"}
 _PHYSICS_KEYS = {"bonds", "wind", "ocean_drag", "spin_drag", "contact", "fracture", "fracture_mode", "beam_section", "max_speed",
                  "contact_capacity", "contact_scan_capacity", "contact_skin", "contact_narrow_capacity",
-                 "contact_clip_capacity", "contact_wide_capacity", "contact_rebuild_steps"}
+                 "contact_clip_capacity", "contact_wide_capacity", "contact_rebuild_steps", "contact_narrow_precision"}
 _RUN_KEYS = {"hours", "dt", "dt_fraction", "output_interval_s", "precision", "integrator", "out", "force", "frames_per_chunk"}
 
 
@@ -346,6 +346,8 @@ def from_dict(data: dict, path: str | Path) -> RunSpec:
         _choice(physics["fracture_mode"], FRACTURE_MODES, f"{name}:physics.fracture_mode")
     if "beam_section" in physics:
         _choice(physics["beam_section"], BEAM_SECTIONS, f"{name}:physics.beam_section")
+    if "contact_narrow_precision" in physics:
+        _choice(physics["contact_narrow_precision"], PRECISIONS, f"{name}:physics.contact_narrow_precision")
     if "max_speed" in physics:
         _number(physics["max_speed"], f"{name}:physics.max_speed", positive=True)
     if "contact_skin" in physics:

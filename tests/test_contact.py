@@ -725,3 +725,59 @@ def test_a_resize_after_the_last_chunk_compiles_nothing(monkeypatch):
                  output_interval=200 * dt, progress=False, state=st0)
     assert two.stats["buffer_shrinks"] == 1 and len(made) == 2
     assert made[1].contact_narrow_capacity < made[0].contact_narrow_capacity == 400
+
+
+def test_a_float32_narrow_phase_differs_from_float64_by_float32_round_off_only():
+    """``Config.contact_narrow_precision = "float32"`` in a float64 run: the overlap of every pair of
+    a squeezed pack (30 Voronoi floes pushed towards their centre by 2e-5 of their distance, so
+    4 cm into each other -- elastic: ridging starts at ``k_r / k_e`` = 12 cm --, turned and moving a
+    little at random) is computed in float32 and the law in float64.  The loads differ from the
+    all-float64 ones by float32 round-off of the pair's coordinates and no more: each input is
+    rounded by at most eps32 / 2 x ``s`` (``s`` the pair's coordinate size in i's frame, a few km),
+    which moves the overlap's boundary by about that, so its area by at most ~eps32 x ``s`` x its
+    perimeter (measured: 0.2 of that; the bound allows 2 x).  The normal force is ``k_e`` x the area
+    plus the dashpot on ``dA/dt`` (relative error ~eps32).  The difference must also be far above
+    float64 round-off (else the option did nothing), and the same pairs touch, ridge and slip."""
+    sheet = sj.sheet(6, 5, spacing=2000.0, seed=3)  # (seed 3: two cells whose shared edge tripped GEOS)
+    pack = sj.scene_from_polygons(sj.scene.build.polygons_of(sheet), fixed=sheet.fixed, bonds="none")
+    n = pack.area.shape[0]
+    rng = np.random.default_rng(7)
+    x = np.asarray(pack.x_ref)
+    act = np.asarray(pack.active)
+    u = np.where(act[:, None], -2e-5 * (x - x[act].mean(axis=0)), 0.0)
+    theta = np.where(act, rng.uniform(-2e-6, 2e-6, n), 0.0)
+    vel = np.where(act[:, None], rng.normal(0.0, 1e-4, (n, 2)), 0.0)
+    omega = np.where(act, rng.normal(0.0, 1e-9, n), 0.0)
+    forcing, params = sj.Forcing(), sj.Params()
+    st0 = sj.initial_state(pack, jnp.float64).replace(u=jnp.asarray(u), theta=jnp.asarray(theta))
+    st0 = st0.replace(vel=jnp.asarray(vel), omega=jnp.asarray(omega))
+    base = contact.sized_config(sj.Config.for_scene(pack, forcing), pack)
+    sc = pack.astype(jnp.float64)
+    out = {}
+    for name in ("", "float32"):
+        cfg = base.replace(contact_narrow_precision=name)
+        assert cfg.narrow_dtype == (jnp.float32 if name else jnp.float64)
+        st = prepare(cfg, st0, sc)
+        ctx = make_context(cfg, params.astype(jnp.float64), sc, forcing.astype(jnp.float64))
+        pairs, _ = jax.jit(lambda s, c=cfg, x=ctx: contact.pair_loads(
+            c, x, s.u, s.theta, s.vel, s.omega, s.bond_intact, s.extra["contact"], 0.25))(st)
+        out[name] = {k: np.asarray(v) for k, v in pairs.items()}
+    ref, low = out[""], out["float32"]
+    for name in ("in_use", "i", "j", "ridging", "slipping"):
+        np.testing.assert_array_equal(low[name], ref[name], err_msg=name)
+    assert low["area"].dtype == np.float64 and low["force"].dtype == np.float64  # the law stays float64
+    touching = ref["f_n"] > 0
+    assert touching.sum() > 30 and not ref["ridging"].any()
+    np.testing.assert_array_equal(low["f_n"] > 0, touching)
+    i, j = ref["i"], ref["j"]
+    s = np.asarray(pack.radius)[i] + np.asarray(pack.radius)[j]  # the pair's coordinate size in i's frame
+    eps32 = float(np.finfo(np.float32).eps)
+    perimeter = 2.0 * ref["length"] + 1.0  # the overlap's boundary: two crossing chords at most (+1 m)
+    darea = np.abs(low["area"] - ref["area"])
+    bound = 2.0 * eps32 * s * perimeter
+    assert np.all(darea <= bound), float(np.max(darea / bound))
+    assert np.max(darea[touching] / ref["area"][touching]) > 1e3 * np.finfo(np.float64).eps  # float32 was used
+    df = np.abs(low["f_n"] - ref["f_n"])[touching]
+    damping = np.abs(ref["f_n"] - ref["k_e"] * ref["elastic_area"])[touching]  # |gamma dA/dt|
+    allowed = (ref["k_e"] * bound)[touching] + 20.0 * eps32 * damping
+    assert np.all(df <= allowed), float(np.max(df / allowed))
