@@ -70,3 +70,55 @@ def timed_loop(fn, args, repeats: int, inner: int = 10) -> dict:
         jax.block_until_ready(compiled(*args))
         ts.append((time.perf_counter() - t0) / inner)
     return {"compile_s": compile_s, "median_s": statistics.median(ts), "all_s": ts, "inner": inner, "out": out}
+
+
+def checkpoint_parser(doc: str, name: str):
+    """The arguments of a benchmark that times chunks from one checkpoint: ``checkpoint``,
+    ``--config`` (default: the Nares run's TOML), ``--steps``, ``--repeats``, ``--rounds`` and
+    ``--out`` (default ``out/benchmarks/NAME.json``, git-ignored)."""
+    import argparse
+
+    root = HERE.parent
+    ap = argparse.ArgumentParser(description=doc, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("checkpoint", help="a restart point of `seaice-jax run --checkpoint` (.ckpt)")
+    ap.add_argument("--config", default=str(root / "experiments" / "nares" / "config.toml"),
+                    help="the run's TOML (its scene, parameters and forcing)")
+    ap.add_argument("--steps", type=int, default=100)
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--rounds", type=int, default=2)
+    ap.add_argument("--out", default=str(root / "out" / "benchmarks" / f"{name}.json"))
+    return ap
+
+
+def checkpoint_chunk(name: str, checkpoint_path, config_path, steps: int):
+    """One broken state to time chunks from (host; float64 needs x64 enabled by the caller).
+
+    Loads a checkpoint of ``seaice-jax run --checkpoint`` and the run's TOML (its scene, parameters
+    and forcing), and sets the chunk to one frame of ``steps`` steps with one broad phase.  Returns a
+    dict: ``state`` (as stored), ``config`` (the checkpoint's, with that chunk), ``schedule``, ``dt``,
+    ``scene``, ``params``, ``forcing`` (in the run's dtype), ``start`` (the state with the history
+    the config's terms carry) and ``compile(config, state) -> (compiled chunk, compile seconds)``.
+    ``name`` prefixes the error when the checkpoint is missing."""
+    import jax
+    import jax.numpy as jnp
+
+    from seaice_jax import checkpoint, runconfig
+    from seaice_jax.rollout import make_chunk
+    from seaice_jax.step import prepare
+
+    if not Path(checkpoint_path).is_file():
+        raise SystemExit(f"{name}: no checkpoint {checkpoint_path}")
+    spec = runconfig.load(config_path)
+    state, cfg, sched = checkpoint.load(checkpoint_path)
+    dtype = jnp.float64 if cfg.precision == "float64" else jnp.float32
+    dt = jnp.asarray(sched["dt"], dtype)
+    sc, p, f = spec.scene.astype(dtype), spec.params.astype(dtype), spec.forcing.astype(dtype)
+    cfg = cfg.replace(steps_per_frame=steps, frames_per_chunk=1, contact_rebuild_steps=steps)
+
+    def compile_chunk(config, st):
+        t0 = time.perf_counter()
+        fn = jax.jit(make_chunk(config)).lower(st, p, sc, f, dt).compile()
+        return fn, time.perf_counter() - t0
+
+    return {"state": state, "config": cfg, "schedule": sched, "dt": dt, "scene": sc, "params": p, "forcing": f,
+            "start": prepare(cfg, state, sc), "compile": compile_chunk}

@@ -37,20 +37,13 @@ HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
 sys.path.insert(0, str(HERE))
 
-from _common import environment, timed_loop  # noqa: E402
+from _common import checkpoint_chunk, checkpoint_parser, environment, timed_loop  # noqa: E402
 
 PRECISIONS = ("float64", "float32")
 
 
 def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("checkpoint", help="a restart point of `seaice-jax run --checkpoint` (.ckpt)")
-    ap.add_argument("--config", default=str(ROOT / "experiments" / "nares" / "config.toml"),
-                    help="the run's TOML (its scene, parameters and forcing)")
-    ap.add_argument("--steps", type=int, default=100)
-    ap.add_argument("--repeats", type=int, default=3)
-    ap.add_argument("--rounds", type=int, default=2)
-    ap.add_argument("--out", default=str(ROOT / "out" / "benchmarks" / "narrow_precision.json"))
+    ap = checkpoint_parser(__doc__, "narrow_precision")
     return ap
 
 
@@ -62,29 +55,18 @@ def main(argv=None):
     import jax.numpy as jnp
     import numpy as np
 
-    from seaice_jax import checkpoint, contact, contact_buffers, runconfig
+    from seaice_jax import contact, contact_buffers
     from seaice_jax.geometry import rotate
-    from seaice_jax.rollout import make_chunk
-    from seaice_jax.step import make_context, prepare
+    from seaice_jax.step import make_context
 
-    if not Path(args.checkpoint).is_file():
-        raise SystemExit(f"narrow_precision: no checkpoint {args.checkpoint}")
-    spec = runconfig.load(args.config)
-    state, cfg0, sched = checkpoint.load(args.checkpoint)
+    run = checkpoint_chunk("narrow_precision", args.checkpoint, args.config, args.steps)
+    state, cfg0, sched, dt = run["state"], run["config"], run["schedule"], run["dt"]
+    sc, p, f, compiled = run["scene"], run["params"], run["forcing"], run["compile"]
     if cfg0.precision != "float64":
         raise SystemExit(f"narrow_precision: {args.checkpoint} is a {cfg0.precision} run; this compares a float32 "
                          "narrow phase against float64, so it needs a float64 run")
-    dtype = jnp.float64
-    dt = jnp.asarray(sched["dt"], dtype)
-    sc, p, f = spec.scene.astype(dtype), spec.params.astype(dtype), spec.forcing.astype(dtype)
-    cfg0 = cfg0.replace(steps_per_frame=args.steps, frames_per_chunk=1, contact_rebuild_steps=args.steps,
-                        contact_narrow_precision="")
-    st0 = prepare(cfg0, state, sc)
-
-    def compiled(cfg, st):
-        t0 = time.perf_counter()
-        fn = jax.jit(make_chunk(cfg)).lower(st, p, sc, f, dt).compile()
-        return fn, time.perf_counter() - t0
+    cfg0 = cfg0.replace(contact_narrow_precision="")
+    st0 = run["start"]
 
     fn, _ = compiled(cfg0, st0)
     warm, _ = jax.block_until_ready(fn(st0, p, sc, f, dt))

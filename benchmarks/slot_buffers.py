@@ -32,21 +32,14 @@ HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
 sys.path.insert(0, str(HERE))
 
-from _common import environment  # noqa: E402
+from _common import checkpoint_chunk, checkpoint_parser, environment  # noqa: E402
 
 KEYS = ("contact_narrow_capacity", "contact_clip_capacity", "contact_wide_capacity")
 
 
 def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("checkpoint", help="a restart point of `seaice-jax run --checkpoint` (.ckpt)")
-    ap.add_argument("--config", default=str(ROOT / "experiments" / "nares" / "config.toml"),
-                    help="the run's TOML (its scene, parameters and forcing)")
-    ap.add_argument("--steps", type=int, default=100)
-    ap.add_argument("--repeats", type=int, default=3)
-    ap.add_argument("--rounds", type=int, default=2)
+    ap = checkpoint_parser(__doc__, "slot_buffers")
     ap.add_argument("--sizes", default="stored,right,tight")
-    ap.add_argument("--out", default=str(ROOT / "out" / "benchmarks" / "slot_buffers.json"))
     return ap
 
 
@@ -55,28 +48,18 @@ def main(argv=None):
     import jax
 
     jax.config.update("jax_enable_x64", True)
-    import jax.numpy as jnp
     import numpy as np
 
-    from seaice_jax import checkpoint, contact, contact_buffers, runconfig
-    from seaice_jax.rollout import make_chunk
-    from seaice_jax.step import prepare
+    from seaice_jax import contact, contact_buffers
 
-    if not Path(args.checkpoint).is_file():
-        raise SystemExit(f"slot_buffers: no checkpoint {args.checkpoint}")
-    spec = runconfig.load(args.config)
-    state, cfg0, sched = checkpoint.load(args.checkpoint)
-    dtype = jnp.float64 if cfg0.precision == "float64" else jnp.float32
-    dt = jnp.asarray(sched["dt"], dtype)
-    sc, p, f = spec.scene.astype(dtype), spec.params.astype(dtype), spec.forcing.astype(dtype)
-    cfg0 = cfg0.replace(steps_per_frame=args.steps, frames_per_chunk=1, contact_rebuild_steps=args.steps)
-    st0 = prepare(cfg0, state, sc)
+    run = checkpoint_chunk("slot_buffers", args.checkpoint, args.config, args.steps)
+    state, cfg0, sched, dt = run["state"], run["config"], run["schedule"], run["dt"]
+    sc, p, f, st0 = run["scene"], run["params"], run["forcing"], run["start"]
 
     def compiled(cfg):
         st = contact_buffers.resize_history(cfg, st0, sc)
-        t0 = time.perf_counter()
-        fn = jax.jit(make_chunk(cfg)).lower(st, p, sc, f, dt).compile()
-        return fn, st, time.perf_counter() - t0
+        fn, c = run["compile"](cfg, st)
+        return fn, st, c
 
     fn, st, _ = compiled(cfg0)
     warm, _ = jax.block_until_ready(fn(st, p, sc, f, dt))
