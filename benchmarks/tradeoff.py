@@ -354,8 +354,10 @@ def figure(path: Path, runs: dict, rows: list, spread: dict):
             a.scatter(r["cpu_s_per_sim_hour"], r["mean_diff"], color=c, s=70 if ref else 35,
                       marker="*" if ref else "o", zorder=3, label=axis if r is pts[0] else None)
             if r["name"] != "base":
+                on_zero = r["mean_diff"] < 0.05  # several settings sit on the zero line: labels upright
                 a.annotate(label(r["name"]) + (" (ref.)" if ref else ""), (r["cpu_s_per_sim_hour"], r["mean_diff"]),
-                           fontsize=7, xytext=(4, 4), textcoords="offset points", color=c)
+                           fontsize=7, xytext=(0, 6) if on_zero else (4, 4), textcoords="offset points", color=c,
+                           rotation=80 if on_zero else 0, ha="center" if on_zero else "left", va="bottom")
     # the seed runs against the base: what a difference of pure chaos looks like
     base = runs["base"]
     for n, r in runs.items():
@@ -372,7 +374,7 @@ def figure(path: Path, runs: dict, rows: list, spread: dict):
     a.set_xscale("log")
     a.set_yscale("symlog", linthresh=1.0)
     a.set_ylim(-0.05, None)
-    a.set_xlabel("CPU seconds of stepping per simulated hour (user + sys; shared 2-core machine; compile apart)")
+    a.set_xlabel("CPU seconds of stepping per simulated hour (user + sys; compile apart)")
     a.set_ylabel("mean over the outputs of |run - axis reference| / seed spread (symlog)")
     a.set_title("channel break-up over 24 h: error against cost, one setting changed at a time\n"
                 "(star: the axis's most accurate setting; grey x: other seeds of the base)", fontsize=10)
