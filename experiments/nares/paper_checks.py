@@ -324,6 +324,12 @@ def _rel(d) -> str:
     return str(p.relative_to(ROOT)) if p.is_relative_to(ROOT) else str(d)
 
 
+def _gate(table, sm) -> dict:
+    """The export gate a frame table was made with (``snapshots.GATE`` where it names none)."""
+    g = (table or {}).get("gate")
+    return {"a": tuple(g["a_m"]), "b": tuple(g["b_m"]), "y_max": g["y_max_m"]} if g else sm.GATE
+
+
 def evaluate(snapshot_dirs) -> dict:
     fig = _module("nares_figures", "figures.py")
     sm = _module("nares_snapshots", "snapshots.py")
@@ -333,8 +339,7 @@ def evaluate(snapshot_dirs) -> dict:
         if anchoring is None:  # the ranges share the 72 h run's scene
             anchoring = {"scene": _rel(Path(d) / "nares_scene.npz"), "inlets": inlet_anchoring(scene)}
         tables.append(table)
-        g = (table or {}).get("gate")
-        gate = {"a": tuple(g["a_m"]), "b": tuple(g["b_m"]), "y_max": g["y_max_m"]} if g else sm.GATE
+        gate = _gate(table, sm)
         latest = summary(scene, snaps[-1], table)
         exits = [r["time_h"] for r in (table or {}).get("frames", []) if r["exported_mass_kg"] > 0]
         runs.append({"snapshots": _rel(d), "c_min_kPa": snaps[-1]["c_min"] / 1e3, "c_max_kPa": snaps[-1]["c_max"] / 1e3,
@@ -377,8 +382,9 @@ def resolution_check(res_dir=RESOLUTION_DIR, ref_dir=HERE / "snapshots", ref_sum
     every third hour both have: broken bond fraction and floes (the reference's per-hour summary,
     ``nares_run_summary.json``, which has every hour), and from 22 h on, where the reference's frame
     table starts, its single particles, largest floe and exported mass; the first hour with a
-    broken bond in each; and, at the snapshot hours both have, the comparisons of
-    :func:`compare_snapshots`."""
+    broken bond in each; at the snapshot hours both have, the comparisons of
+    :func:`compare_snapshots`; and the paper's statements (:func:`check_snapshot`) at each of the
+    finer run's snapshots (``checks_12753``)."""
     out = dict(RESOLUTION_CHECK)
     path = Path(res_dir) / "nares_frames.json"
     if not path.is_file():
@@ -401,6 +407,10 @@ def resolution_check(res_dir=RESOLUTION_DIR, ref_dir=HERE / "snapshots", ref_sum
 
     keys = ("broken_fraction", "floes", "single_particle_floes", "largest_floe_area_km2", "exported_mass_kg")
     out.update(compare_snapshots(res_dir, ref_dir))
+    if out.get("snapshots_12753"):  # the paper's statements on the finer scene, as for each cohesion range
+        scene, snaps, frames = _module("nares_figures", "figures.py").load(res_dir)
+        gate = _gate(frames, _module("nares_snapshots", "snapshots.py"))
+        out["checks_12753"] = [check_snapshot(scene, x, frames, gate) for x in snaps]
     out.update({"run": "in progress" if to_h < 72.0 - 1e-6 else True, "to_h": to_h,
                 "table": _rel(path), "reference": [_rel(ref_summary), _rel(Path(ref_dir) / "nares_frames.json")],
                 "first_break_h": {"12753": first_break(res), "8691": first_break(summ)},
