@@ -3,6 +3,7 @@ and where a step's time goes.
 
     python benchmarks/bench_broken.py [--sizes 2k 10k] [--states channel nares] [--lammps]
         [--repeats 5] [--steps 200] [--spinup-steps 2000] [--dt-fraction 0.5] [--dtype float64]
+        [--narrow-precision float32]
         [--channel-state RUN.nc] [--nares-state RUN.nc] [--state-frame -1] [--frame-seconds 3600]
         [--inner 10] [--no-terms] [--right-size] [--out FILE.json] [--table FILE.md] [--write-results]
 
@@ -386,6 +387,8 @@ def run_workload(label, case, scene, params, forcing, config, args, *, dt=None, 
     dtype = jnp.float64 if dtype_name == "float64" else jnp.float32
     steps, repeats = int(args.steps), int(args.repeats)
     config = config.replace(precision=dtype_name)
+    if config.contact and args.narrow_precision:  # Config.contact_narrow_precision (the overlap only)
+        config = config.replace(contact_narrow_precision=args.narrow_precision)
     rec = {"workload": label, "case": case, "particles": scene.n_active, "free": scene.n_free,
            "bonds": scene.n_active_bonds, "dtype": dtype_name, "physics": config.describe(), "steps": steps,
            "repeats": repeats, **(extra or {})}
@@ -757,6 +760,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--spinup-steps", type=int, default=2000, help="spin-up steps of the broken packs")
     ap.add_argument("--dt-fraction", type=float, default=0.5, help="dt = this x the stable estimate")
     ap.add_argument("--dtype", default="float64", choices=["float32", "float64"])
+    ap.add_argument("--narrow-precision", default="", choices=["", "float32", "float64"],
+                    help="Config.contact_narrow_precision of the workloads with contact ('': --dtype)")
     ap.add_argument("--channel-state", help="a channel run's output (netCDF) to take the broken state from")
     ap.add_argument("--nares-state", help="a nares run's output (netCDF) to take the broken state from")
     ap.add_argument("--state-frame", type=int, default=-1, help="frame of the state files (default: the last)")
