@@ -200,3 +200,24 @@ def test_calibrate_writes_outside_the_repository_files_unless_asked(monkeypatch,
     paths = [p for p in output_paths(build_parser().parse_args(["calibrate", cfg, "--out", str(out)]), cc)
              if p is not None]
     assert all(Path(p).parent == tmp_path for p in paths), paths
+
+
+def test_a_run_that_starts_broken_has_no_first_break_of_its_own(capsys):
+    """A run continued after break-up (``--restart`` / ``--resume``) starts with broken bonds; its
+    summary used to give the end of its first chunk as "first_break_h" (69 h for the Nares check
+    restarted at 68 h).  Now it says how many were broken at the start and gives no first break
+    (a run from intact ice still gives its own: ``test_default_scene_runs_breaks_and_summarises``)."""
+    import jax.numpy as jnp
+    import numpy as np
+
+    from seaice_jax.cli.run import _what_broke
+
+    sheet = sj.sheet(4, 3, spacing=2000.0)
+    st = sj.initial_state(sheet, jnp.float64)
+    intact = np.asarray(st.bond_intact).copy()
+    intact[np.flatnonzero(np.asarray(sheet.bond_active))[:2]] = False
+    tr = sj.run(sheet, sj.Params(), sj.Forcing(), duration=600.0, output_interval=300.0, progress=False,
+                state=st.replace(bond_intact=jnp.asarray(intact)))
+    out = _what_broke(tr)
+    assert out["first_break_h"] is None and out["broken_at_start"] == 2
+    assert "2 of them before this run's start (t = 0 h)" in capsys.readouterr().err

@@ -258,11 +258,14 @@ def run_command(args) -> int:
 
 def _what_broke(traj) -> dict:
     """What broke, from the frames: bonds broken, when the first broke, the floes at the end (bonded
-    clusters of free particles; single particles counted apart) -- printed as one line."""
+    clusters of free particles; single particles counted apart) -- printed as one line.  A run that
+    starts from a state with broken bonds (``--restart`` / ``--resume`` after break-up) has no first
+    break of its own: ``first_break_h`` is then None and ``broken_at_start`` says how many were."""
     real = np.asarray(traj.scene.bond_active)
     broken = (real[None] & ~np.asarray(traj.bond_intact)).sum(axis=1)
-    out = {"first_break_h": None, "floes": None, "single_particle_floes": None}
-    if broken[-1] > 0:
+    at_start = int(broken[0])  # the first frame is the run's start state
+    out = {"first_break_h": None, "broken_at_start": at_start, "floes": None, "single_particle_floes": None}
+    if broken[-1] > 0 and at_start == 0:
         # the first chunk (a frame, by default) that ends with a broken bond; a run that streams to
         # a file keeps only its first and last frames in memory, but every chunk in its log
         chunks = [c for c in traj.stats.get("chunks", []) if c["broken_bonds"] > 0]
@@ -278,7 +281,11 @@ def _what_broke(traj) -> dict:
     if broken[-1] == 0:
         msg = f"nothing broke: all {int(real.sum())} bonds intact after {traj.times[-1] / 3600:.3g} h"
     else:
-        msg = (f"{int(broken[-1])} of {int(real.sum())} bonds broke (the first by t = {out['first_break_h']:.3g} h)")
+        if at_start:
+            msg = (f"{int(broken[-1])} of {int(real.sum())} bonds broken, {at_start} of them before this run's "
+                   f"start (t = {traj.times[0] / 3600:.3g} h)")
+        else:
+            msg = f"{int(broken[-1])} of {int(real.sum())} bonds broke (the first by t = {out['first_break_h']:.3g} h)"
         if out["floes"] is not None:
             msg += f"; the ice is now {out['floes']} floes ({out['single_particle_floes']} of one particle)"
     print(f"what broke: {msg}", file=sys.stderr)
