@@ -72,10 +72,10 @@ def timed_loop(fn, args, repeats: int, inner: int = 10) -> dict:
     return {"compile_s": compile_s, "median_s": statistics.median(ts), "all_s": ts, "inner": inner, "out": out}
 
 
-def checkpoint_parser(doc: str, name: str):
-    """The arguments of a benchmark that times chunks from one checkpoint: ``checkpoint``,
-    ``--config`` (default: the Nares run's TOML), ``--steps``, ``--repeats``, ``--rounds`` and
-    ``--out`` (default ``out/benchmarks/NAME.json``, git-ignored)."""
+def checkpoint_parser(doc: str, name: str, timing: bool = True):
+    """The arguments of a benchmark that runs chunks from one checkpoint: ``checkpoint``,
+    ``--config`` (default: the Nares run's TOML), with ``timing`` ``--steps``, ``--repeats`` and
+    ``--rounds``, and ``--out`` (default ``out/benchmarks/NAME.json``, git-ignored)."""
     import argparse
 
     root = HERE.parent
@@ -83,9 +83,10 @@ def checkpoint_parser(doc: str, name: str):
     ap.add_argument("checkpoint", help="a restart point of `seaice-jax run --checkpoint` (.ckpt)")
     ap.add_argument("--config", default=str(root / "experiments" / "nares" / "config.toml"),
                     help="the run's TOML (its scene, parameters and forcing)")
-    ap.add_argument("--steps", type=int, default=100)
-    ap.add_argument("--repeats", type=int, default=3)
-    ap.add_argument("--rounds", type=int, default=2)
+    if timing:
+        ap.add_argument("--steps", type=int, default=100)
+        ap.add_argument("--repeats", type=int, default=3)
+        ap.add_argument("--rounds", type=int, default=2)
     ap.add_argument("--out", default=str(root / "out" / "benchmarks" / f"{name}.json"))
     return ap
 
