@@ -72,6 +72,16 @@ def timed_loop(fn, args, repeats: int, inner: int = 10) -> dict:
     return {"compile_s": compile_s, "median_s": statistics.median(ts), "all_s": ts, "inner": inner, "out": out}
 
 
+def write_record(path, record: dict) -> None:
+    """Write a benchmark's JSON record (its folder made if needed) and say where."""
+    import json
+
+    out = Path(path)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(record, indent=1))
+    print(f"wrote {out}")
+
+
 def checkpoint_parser(doc: str, name: str, timing: bool = True):
     """The arguments of a benchmark that runs chunks from one checkpoint: ``checkpoint``,
     ``--config`` (default: the Nares run's TOML), with ``timing`` ``--steps``, ``--repeats`` and

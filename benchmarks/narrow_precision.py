@@ -27,7 +27,6 @@ names a file.
 from __future__ import annotations
 
 import argparse
-import json
 import statistics
 import sys
 import time
@@ -37,7 +36,7 @@ HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
 sys.path.insert(0, str(HERE))
 
-from _common import checkpoint_chunk, checkpoint_parser, environment, timed_loop  # noqa: E402
+from _common import checkpoint_chunk, checkpoint_parser, environment, timed_loop, write_record  # noqa: E402
 
 PRECISIONS = ("float64", "float32")
 
@@ -170,10 +169,7 @@ def main(argv=None):
           f"(median area {a['area_median_m2']:.3g} m^2)")
     print(f"after {args.steps} steps: positions differ by at most {dpos:.2g} m (largest displacement in the chunk "
           f"{moved:.3g} m)")
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(record, indent=1))
-    print(f"wrote {out}")
+    write_record(args.out, record)
 
 
 if __name__ == "__main__":

@@ -23,7 +23,6 @@ them: run such a state on in ``seaice-jax run`` first).  The JSON record goes to
 
 from __future__ import annotations
 
-import json
 import sys
 import time
 from pathlib import Path
@@ -31,7 +30,7 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
 
-from _common import checkpoint_chunk, checkpoint_parser, environment  # noqa: E402
+from _common import checkpoint_chunk, checkpoint_parser, environment, write_record  # noqa: E402
 
 REBUILD_S = 600.0
 
@@ -108,10 +107,7 @@ def main(argv=None):
     for name, r in rows.items():
         print(f"| {name} | {r['broken_bonds']:,} | {r['bonds_differing_from_float64']:,} | "
               f"{r['position_difference_median_m']:.3g} | {r['position_difference_max_m']:.3g} |")
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(record, indent=1))
-    print(f"wrote {out}")
+    write_record(args.out, record)
 
 
 if __name__ == "__main__":

@@ -22,7 +22,6 @@ against ``stored``, round-off only).  The JSON record goes to ``out/benchmarks/s
 from __future__ import annotations
 
 import argparse
-import json
 import statistics
 import sys
 import time
@@ -32,7 +31,7 @@ HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
 sys.path.insert(0, str(HERE))
 
-from _common import checkpoint_chunk, checkpoint_parser, environment  # noqa: E402
+from _common import checkpoint_chunk, checkpoint_parser, environment, write_record  # noqa: E402
 
 KEYS = ("contact_narrow_capacity", "contact_clip_capacity", "contact_wide_capacity")
 
@@ -107,10 +106,7 @@ def main(argv=None):
         s = r["sizes"]
         print(f"| {name} | {s[KEYS[0]]} | {s[KEYS[1]]} | {s[KEYS[2]]} | {med * 1e3:.1f} | "
               f"{', '.join(f'{t * 1e3:.1f}' for t in r['times'])} | {r['compile_s']:.1f} | {dpos:.2g} |")
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(record, indent=1))
-    print(f"wrote {out}")
+    write_record(args.out, record)
 
 
 if __name__ == "__main__":
