@@ -101,15 +101,18 @@ def checkpoint_parser(doc: str, name: str, timing: bool = True):
     return ap
 
 
-def checkpoint_chunk(name: str, checkpoint_path, config_path, steps: int):
+def checkpoint_chunk(name: str, checkpoint_path, config_path, steps: int | None = None, *,
+                     chunk_s: float | None = None, float64: bool = False):
     """One broken state to time chunks from (host; float64 needs x64 enabled by the caller).
 
     Loads a checkpoint of ``seaice-jax run --checkpoint`` and the run's TOML (its scene, parameters
-    and forcing), and sets the chunk to one frame of ``steps`` steps with one broad phase.  Returns a
-    dict: ``state`` (as stored), ``config`` (the checkpoint's, with that chunk), ``schedule``, ``dt``,
-    ``scene``, ``params``, ``forcing`` (in the run's dtype), ``start`` (the state with the history
-    the config's terms carry) and ``compile(config, state) -> (compiled chunk, compile seconds)``.
-    ``name`` prefixes the error when the checkpoint is missing."""
+    and forcing), and sets the chunk to one frame of ``steps`` steps (or, with ``chunk_s``, as many
+    steps of the run's dt as make that many seconds) with one broad phase.  Returns a dict:
+    ``state`` (as stored), ``config`` (the checkpoint's, with that chunk), ``schedule``, ``dt``,
+    ``steps``, ``scene``, ``params``, ``forcing`` (in the run's dtype), ``start`` (the state with the
+    history the config's terms carry) and ``compile(config, state) -> (compiled chunk, compile
+    seconds)``.  ``name`` prefixes the errors: a missing checkpoint, and with ``float64`` a run
+    that is not float64."""
     import jax
     import jax.numpy as jnp
 
@@ -121,6 +124,11 @@ def checkpoint_chunk(name: str, checkpoint_path, config_path, steps: int):
         raise SystemExit(f"{name}: no checkpoint {checkpoint_path}")
     spec = runconfig.load(config_path)
     state, cfg, sched = checkpoint.load(checkpoint_path)
+    if float64 and cfg.precision != "float64":
+        raise SystemExit(f"{name}: {checkpoint_path} is a {cfg.precision} run; this compares against float64, "
+                         "so it needs a float64 run")
+    if chunk_s is not None:
+        steps = max(int(round(chunk_s / float(sched["dt"]))), 1)
     dtype = jnp.float64 if cfg.precision == "float64" else jnp.float32
     dt = jnp.asarray(sched["dt"], dtype)
     sc, p, f = spec.scene.astype(dtype), spec.params.astype(dtype), spec.forcing.astype(dtype)
@@ -131,5 +139,5 @@ def checkpoint_chunk(name: str, checkpoint_path, config_path, steps: int):
         fn = jax.jit(make_chunk(config)).lower(st, p, sc, f, dt).compile()
         return fn, time.perf_counter() - t0
 
-    return {"state": state, "config": cfg, "schedule": sched, "dt": dt, "scene": sc, "params": p, "forcing": f,
-            "start": prepare(cfg, state, sc), "compile": compile_chunk}
+    return {"state": state, "config": cfg, "schedule": sched, "dt": dt, "steps": steps, "scene": sc, "params": p,
+            "forcing": f, "start": prepare(cfg, state, sc), "compile": compile_chunk}

@@ -42,8 +42,7 @@ PRECISIONS = ("float64", "float32")
 
 
 def build_parser() -> argparse.ArgumentParser:
-    ap = checkpoint_parser(__doc__, "narrow_precision")
-    return ap
+    return checkpoint_parser(__doc__, "narrow_precision")
 
 
 def main(argv=None):
@@ -58,12 +57,9 @@ def main(argv=None):
     from seaice_jax.geometry import rotate
     from seaice_jax.step import make_context
 
-    run = checkpoint_chunk("narrow_precision", args.checkpoint, args.config, args.steps)
+    run = checkpoint_chunk("narrow_precision", args.checkpoint, args.config, args.steps, float64=True)
     state, cfg0, sched, dt = run["state"], run["config"], run["schedule"], run["dt"]
     sc, p, f, compiled = run["scene"], run["params"], run["forcing"], run["compile"]
-    if cfg0.precision != "float64":
-        raise SystemExit(f"narrow_precision: {args.checkpoint} is a {cfg0.precision} run; this compares a float32 "
-                         "narrow phase against float64, so it needs a float64 run")
     cfg0 = cfg0.replace(contact_narrow_precision="")
     st0 = run["start"]
 

@@ -53,12 +53,8 @@ def main(argv=None):
 
     from seaice_jax import contact_buffers
 
-    probe = checkpoint_chunk("narrow_precision_drift", args.checkpoint, args.config, 1)
-    steps = max(int(round(REBUILD_S / float(probe["schedule"]["dt"]))), 1)
-    run = checkpoint_chunk("narrow_precision_drift", args.checkpoint, args.config, steps)
-    cfg0, dt, sc, p, f, st0 = (run[k] for k in ("config", "dt", "scene", "params", "forcing", "start"))
-    if cfg0.precision != "float64":
-        raise SystemExit(f"narrow_precision_drift: {args.checkpoint} is a {cfg0.precision} run; it needs float64")
+    run = checkpoint_chunk("narrow_precision_drift", args.checkpoint, args.config, chunk_s=REBUILD_S, float64=True)
+    cfg0, dt, steps, sc, p, f, st0 = (run[k] for k in ("config", "dt", "steps", "scene", "params", "forcing", "start"))
     n_chunks = max(int(round(args.hours * 3600.0 / (steps * float(dt)))), 1)
     fn, _ = run["compile"](cfg0.replace(contact_narrow_precision=""), st0)
     warm, _ = jax.block_until_ready(fn(st0, p, sc, f, dt))

@@ -406,11 +406,7 @@ def resolution_check(res_dir=RESOLUTION_DIR, ref_dir=HERE / "snapshots", ref_sum
         return r
 
     keys = ("broken_fraction", "floes", "single_particle_floes", "largest_floe_area_km2", "exported_mass_kg")
-    out.update(compare_snapshots(res_dir, ref_dir))
-    if out.get("snapshots_12753"):  # the paper's statements on the finer scene, as for each cohesion range
-        scene, snaps, frames = _module("nares_figures", "figures.py").load(res_dir)
-        gate = _gate(frames, _module("nares_snapshots", "snapshots.py"))
-        out["checks_12753"] = [check_snapshot(scene, x, frames, gate) for x in snaps]
+    out.update(compare_snapshots(res_dir, ref_dir, checks=True))
     out.update({"run": "in progress" if to_h < 72.0 - 1e-6 else True, "to_h": to_h,
                 "table": _rel(path), "reference": [_rel(ref_summary), _rel(Path(ref_dir) / "nares_frames.json")],
                 "first_break_h": {"12753": first_break(res), "8691": first_break(summ)},
@@ -419,14 +415,15 @@ def resolution_check(res_dir=RESOLUTION_DIR, ref_dir=HERE / "snapshots", ref_sum
     return out
 
 
-def compare_snapshots(res_dir, ref_dir, inlets=None) -> dict:
+def compare_snapshots(res_dir, ref_dir, inlets=None, checks=False) -> dict:
     """The two resolutions at every snapshot hour both folders hold: the total crack length
     (``seaice_jax.diagnostics.crack_length``: the broken bonds' shared edges) with each scene's total
     bond length, the floes split at a fixed area (:func:`floe_classes`), the power-law exponent of
     both above the same area (the coarse scene's lower end), and the share of each inlet's ice that
     stayed put (:func:`check_inlets` over ``inlets``, default :data:`INLETS`) with how each inlet is
     tied to the coast (:func:`inlet_anchoring`); and the finer run's
-    :func:`summary` at each of its snapshots (as for each cohesion range).  The broken bond fraction of the same cracks scales with
+    :func:`summary` at each of its snapshots (as for each cohesion range), and with ``checks`` the
+    paper's statements there (:func:`check_snapshot`, ``checks_12753``; Nares scenes only).  The broken bond fraction of the same cracks scales with
     the particle size (about 1.2x lower on the finer scene), and so does the floe count (the same
     crushed ice in smaller pieces); the crack length and the floes above a fixed area do not, so they
     are the fair comparison.  ``{}`` where ``res_dir`` holds no snapshot."""
@@ -467,7 +464,9 @@ def compare_snapshots(res_dir, ref_dir, inlets=None) -> dict:
                                           "8691": landfast_shares(sb, b)}
                                          for h, a, b in pairs],
             "inlet_anchoring": {"12753": inlet_anchoring(sa, inlets, la), "8691": inlet_anchoring(sb, inlets, lb)},
-            "snapshots_12753": [summary(sa, x, table) for x in snaps_a]}
+            "snapshots_12753": [summary(sa, x, table) for x in snaps_a],
+            **({"checks_12753": [check_snapshot(sa, x, table, _gate(table, _module("nares_snapshots", "snapshots.py")))
+                                 for x in snaps_a]} if checks else {})}
 
 
 def floe_classes(scene, bond_intact, min_km2: float = FLOE_MIN_KM2) -> dict:
